@@ -1,0 +1,3 @@
+from rvzcli.cli import app
+
+app()

@@ -1,0 +1,102 @@
+"""`rvz simulate` and `rvz compare`."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rvzcli.cli.common import console, err_console, progress_bar, user_errors
+from rvzcli.compare import run_comparison
+from rvzcli.experiment import Experiment, load_experiment
+from rvzcli.report import comparison_table, run_summary
+from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
+from rvzcli.scenarios import scenario_path
+from rvzcli.sim import ControllerChoice
+
+
+class ObstacleSet(StrEnum):
+    NONE = "0"
+    SCENARIO1 = "2"
+    SCENARIO2 = "3"
+
+
+class ScenarioChoice(StrEnum):
+    ONE = "1"
+    TWO = "2"
+    ALL = "all"
+
+
+def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None) -> Experiment:
+    """An explicit file wins; otherwise the paper's scenario picked by the obstacle count."""
+    if experiment is not None:
+        if obstacles is not None:
+            err_console.print(f"note: --obstacles {obstacles.value} ignored; {experiment} defines the obstacles")
+        return load_experiment(experiment)
+    chosen = obstacles or ObstacleSet.SCENARIO1
+    if chosen is ObstacleSet.SCENARIO2:
+        return load_experiment(scenario_path(2))
+    exp = load_experiment(scenario_path(1))
+    return exp.without_obstacles() if chosen is ObstacleSet.NONE else exp
+
+
+def simulate_command(
+    experiment: Annotated[Path | None, typer.Argument(
+        help="Experiment TOML file. Without it, the paper's scenario chosen by --obstacles.",
+        show_default=False)] = None,
+    controller: Annotated[ControllerChoice, typer.Option(
+        "--controller", "-c", help="Rendezvous controller: the extended joint controller "
+        "(eq. 13-15) or the distributed consensus controllers (eq. 16-18).")] = ControllerChoice.CONSENSUS,
+    obstacles: Annotated[ObstacleSet | None, typer.Option(
+        "--obstacles", "-n", help="Paper scenario when no file is given: 2 = scenario 1, "
+        "3 = scenario 2, 0 = scenario 1 without obstacles (default 2).", show_default=False)] = None,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="Run directory. Default: a new telemetry_logs/<experiment>-<controller>[-N].",
+        show_default=False)] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Allow --out to replace a directory that already holds a run.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Run one experiment: writes run.tlog, metrics.csv, timeseries.csv and experiment.toml."""
+    with user_errors():
+        exp = resolve_experiment(experiment, obstacles)
+        run_dir = claim_directory(
+            out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{controller.value}"),
+            force)
+        with progress_bar(quiet) as bar:
+            task = bar.add_task(f"{exp.name} / {controller.value}", total=exp.sim.duration_s, sim_time="")
+            result = execute_run(exp, controller, run_dir, lambda t, _total: bar.update(
+                task, completed=t, sim_time=f"t = {t:6.1f} s"))
+    console.print(run_summary(result, run_dir))
+
+
+def compare_command(
+    scenario: Annotated[ScenarioChoice, typer.Option(
+        "--scenario", "-s", help="Which of the paper's scenarios: 1 (Table I), 2 (Table II) or all.")]
+        = ScenarioChoice.ALL,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="Directory for compare.csv and the runs. Default: a new "
+        "telemetry_logs/compare[-N].", show_default=False)] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Allow --out to replace a directory that already holds results.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Run both controllers on the paper's scenarios; print Tables I and II beside rvz's numbers."""
+    scenarios = (1, 2) if scenario is ScenarioChoice.ALL else (int(scenario.value),)
+    with user_errors():
+        out_dir = claim_directory(out if out is not None else fresh_directory(DEFAULT_ROOT, "compare"),
+                                  force)
+        with progress_bar(quiet) as bar:
+            comparison = run_comparison(scenarios, out_dir, bar)
+    for s in scenarios:
+        console.print(comparison_table(comparison.rows, s))
+    for note in comparison.notes:
+        console.print(f"- {note}", soft_wrap=False)
+    console.print(f"compare.csv and the runs written to {out_dir}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate_command)
+    app.command("compare")(compare_command)

@@ -1,0 +1,137 @@
+"""MAVLink endpoints: what a vehicle's autopilot and a controller put on and take off the link.
+
+A vehicle emits HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE and obeys SET_POSITION_TARGET_LOCAL_NED
+addressed to it. A controller emits HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED and keeps the last
+LOCAL_POSITION_NED of each vehicle, which is all it knows of them.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from rvzcli.control.base import Command, Controller
+from rvzcli.link import frames
+from rvzcli.onboard.vehicle import Vehicle
+from rvzcli.signals import Setpoint, SetpointKind, Telemetry, VehicleKind
+
+# type_mask bits set mean "ignore": the UAV takes afx/afy/afz, the UGV vx/vy/vz (NOTES section 2).
+TYPE_MASK = {SetpointKind.ACCELERATION: 3135, SetpointKind.VELOCITY: 3527}
+MAV_TYPE = {VehicleKind.UAV: mavlink2.MAV_TYPE_QUADROTOR, VehicleKind.UGV: mavlink2.MAV_TYPE_GROUND_ROVER}
+VEHICLE_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1
+CONTROLLER_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+def time_boot_ms(time_s: float) -> int:
+    return round(time_s * 1000.0) & 0xFFFFFFFF
+
+
+class VehicleEndpoint:
+    """A vehicle's autopilot link: telemetry out, setpoints in."""
+
+    def __init__(
+        self, vehicle: Vehicle, system_id: int, controllers: Iterable[int] | None = None
+    ) -> None:
+        self.vehicle = vehicle
+        self.system_id = system_id
+        self.allowed_sources = frozenset(controllers) if controllers is not None else None
+        self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=VEHICLE_COMPONENT)
+        self.wants = frozenset({mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED})
+        self.setpoints_accepted = 0
+        self.setpoints_rejected: Counter[str] = Counter()
+
+    def telemetry_packets(self, time_s: float, heartbeat: bool) -> list[bytes]:
+        t = self.vehicle.telemetry(time_s)
+        ms = time_boot_ms(time_s)
+        x, y, z = frames.enu_to_ned(t.position_m)
+        vx, vy, vz = frames.enu_to_ned(t.velocity_m_s)
+        roll, pitch, yaw = frames.attitude_enu_to_ned(t.roll_rad, t.pitch_rad, t.yaw_rad)
+        mav = self.mav
+        packets = []
+        if heartbeat:
+            packets.append(
+                mav.heartbeat_encode(
+                    MAV_TYPE[self.vehicle.kind], mavlink2.MAV_AUTOPILOT_GENERIC,
+                    mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
+                    0, mavlink2.MAV_STATE_ACTIVE,
+                ).pack(mav)
+            )
+        packets.append(mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz).pack(mav))
+        packets.append(mav.attitude_encode(ms, roll, pitch, yaw, 0.0, 0.0, 0.0).pack(mav))
+        return packets
+
+    def receive(self, message: mavlink2.MAVLink_message) -> None:
+        if message.get_msgId() != mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            return
+        if message.target_system != self.system_id:
+            return
+        reason = self._refusal(message)
+        if reason is not None:
+            self.setpoints_rejected[reason] += 1
+            return
+        kind = self.vehicle.accepts
+        if kind is SetpointKind.ACCELERATION:
+            vector = frames.ned_to_enu((message.afx, message.afy, message.afz))
+        else:
+            vector = frames.ned_to_enu((message.vx, message.vy, message.vz))
+        self.vehicle.hold(Setpoint(kind, vector))
+        self.setpoints_accepted += 1
+
+    def _refusal(self, message: mavlink2.MAVLink_message) -> str | None:
+        if self.allowed_sources is not None and message.get_srcSystem() not in self.allowed_sources:
+            return "unknown source"
+        if message.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
+            return "unsupported frame"
+        if message.type_mask != TYPE_MASK[self.vehicle.accepts]:
+            return "unsupported type_mask"
+        return None
+
+
+class ControllerEndpoint:
+    """A controller's link: telemetry in (its whole knowledge of the vehicles), setpoints out."""
+
+    def __init__(self, controller: Controller, vehicle_ids: Iterable[int]) -> None:
+        self.controller = controller
+        self.system_id = controller.system_id
+        self.vehicle_ids = frozenset(vehicle_ids)
+        self.mav = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=CONTROLLER_COMPONENT)
+        self.wants = frozenset({mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED})
+        self.known: dict[int, Telemetry] = {}
+
+    def receive(self, message: mavlink2.MAVLink_message) -> None:
+        if message.get_msgId() != mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return
+        source = message.get_srcSystem()
+        if source not in self.vehicle_ids:
+            return
+        self.known[source] = Telemetry(
+            time_s=message.time_boot_ms / 1000.0,
+            position_m=frames.ned_to_enu((message.x, message.y, message.z)),
+            velocity_m_s=frames.ned_to_enu((message.vx, message.vy, message.vz)),
+        )
+
+    def heartbeat_packet(self) -> bytes:
+        return self.mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink2.MAV_STATE_ACTIVE,
+        ).pack(self.mav)
+
+    def command_packets(self, commands: Iterable[Command], time_s: float) -> list[bytes]:
+        ms = time_boot_ms(time_s)
+        packets = []
+        for command in commands:
+            north, east, down = frames.enu_to_ned(command.total)
+            vel = acc = (0.0, 0.0, 0.0)
+            if command.kind is SetpointKind.ACCELERATION:
+                acc = (north, east, down)
+            else:
+                vel = (north, east, down)
+            packets.append(
+                self.mav.set_position_target_local_ned_encode(
+                    ms, command.target_system, VEHICLE_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED,
+                    TYPE_MASK[command.kind], 0.0, 0.0, 0.0, *vel, *acc, 0.0, 0.0,
+                ).pack(self.mav)
+            )
+        return packets

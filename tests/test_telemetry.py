@@ -1,0 +1,190 @@
+"""The tlog is a complete, standard record of the link: read back with pymavlink's own tools."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import scenario, shortened
+from rvzcli.link.bus import Link
+from rvzcli.link.endpoints import ControllerEndpoint
+from rvzcli.runs import claim_directory, execute_run
+from rvzcli.sim import ControllerChoice, build_participants
+
+MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER, MAV_TYPE_ONBOARD_CONTROLLER = 2, 10, 18
+
+
+@pytest.fixture(scope="module")
+def consensus_run(tmp_path_factory):
+    run_dir = claim_directory(tmp_path_factory.mktemp("run") / "consensus", force=False)
+    exp = shortened(scenario(1), 30.0)
+    result = execute_run(exp, ControllerChoice.CONSENSUS, run_dir)
+    return exp, result, run_dir
+
+
+def read_tlog(path: Path) -> list:
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path), dialect="common")
+    messages = []
+    while (msg := log.recv_match()) is not None:
+        if msg.get_type() != "BAD_DATA":
+            messages.append(msg)
+    return messages
+
+
+def read_timeseries(run_dir: Path) -> dict[str, np.ndarray]:
+    with (run_dir / "timeseries.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    return {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+
+
+def test_tlog_positions_equal_the_timeseries_in_the_ned_frame(consensus_run):
+    exp, _, run_dir = consensus_run
+    series = read_timeseries(run_dir)
+    messages = read_tlog(run_dir / "run.tlog")
+    for sysid, prefix in ((exp.uav.system_id, "uav"), (exp.ugv.system_id, "ugv")):
+        positions = [m for m in messages if m.get_type() == "LOCAL_POSITION_NED"
+                     and m.get_srcSystem() == sysid]
+        assert len(positions) == len(series["time_s"])
+        t = np.array([m.time_boot_ms / 1000.0 for m in positions])
+        assert t == pytest.approx(series["time_s"], abs=1e-9)
+        north = np.array([m.x for m in positions])
+        east = np.array([m.y for m in positions])
+        down = np.array([m.z for m in positions])
+        # float32 on the wire: agree to its precision; ENU -> NED is N = y, E = x, D = -z
+        assert north == pytest.approx(series[f"{prefix}_y_m"], abs=1e-5)
+        assert east == pytest.approx(series[f"{prefix}_x_m"], abs=1e-5)
+        expected_down = -series["uav_z_m"] if prefix == "uav" else np.zeros_like(north)
+        assert down == pytest.approx(expected_down, abs=1e-5)
+
+
+def test_tlog_timestamps_are_simulated_time_from_the_epoch(consensus_run):
+    exp, _, run_dir = consensus_run
+    messages = read_tlog(run_dir / "run.tlog")
+    stamps = np.array([m._timestamp for m in messages])
+    assert stamps[0] == pytest.approx(exp.sim.epoch_unix_s, abs=1e-6)
+    assert np.all(np.diff(stamps) >= 0)
+    assert stamps[-1] - stamps[0] == pytest.approx(30.0 - exp.link.tick_s, abs=1e-3)
+
+
+def test_tlog_has_each_system_with_its_type_and_messages(consensus_run):
+    exp, result, run_dir = consensus_run
+    messages = read_tlog(run_dir / "run.tlog")
+    assert len(messages) == result.packets
+    heartbeats = {m.get_srcSystem(): m.type for m in messages if m.get_type() == "HEARTBEAT"}
+    assert heartbeats == {
+        exp.uav.system_id: MAV_TYPE_QUADROTOR,
+        exp.ugv.system_id: MAV_TYPE_GROUND_ROVER,
+        exp.link.uav_controller_id: MAV_TYPE_ONBOARD_CONTROLLER,
+        exp.link.ugv_controller_id: MAV_TYPE_ONBOARD_CONTROLLER,
+    }
+    n_heartbeats = sum(1 for m in messages if m.get_type() == "HEARTBEAT"
+                       and m.get_srcSystem() == exp.uav.system_id)
+    assert n_heartbeats == 30  # 1 Hz for 30 s
+    setpoints = [m for m in messages if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    by_source = {(m.get_srcSystem(), m.target_system, m.type_mask) for m in setpoints}
+    assert by_source == {(exp.link.uav_controller_id, exp.uav.system_id, 3135),
+                         (exp.link.ugv_controller_id, exp.ugv.system_id, 3527)}
+    assert all(m.coordinate_frame == 1 for m in setpoints)
+    assert {m.get_type() for m in messages if m.get_srcSystem() == exp.uav.system_id} == {
+        "HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"}
+
+
+def test_setpoints_in_the_tlog_are_the_logged_commands(consensus_run):
+    exp, _, run_dir = consensus_run
+    series = read_timeseries(run_dir)
+    messages = read_tlog(run_dir / "run.tlog")
+    ugv_sp = [m for m in messages if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+              and m.target_system == exp.ugv.system_id]
+    n = len(series["time_s"])
+    north = np.array([m.vx for m in ugv_sp[:n]])
+    east = np.array([m.vy for m in ugv_sp[:n]])
+    # one setpoint per tick, computed from that tick's telemetry; NED north/east = ENU y/x
+    assert len(ugv_sp) == n
+    assert east == pytest.approx(series["ugv_u_x"] + series["ugv_oa_x"], abs=1e-6)
+    assert north == pytest.approx(series["ugv_u_y"] + series["ugv_oa_y"], abs=1e-6)
+    uav_sp = [m for m in messages if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+              and m.target_system == exp.uav.system_id]
+    down = np.array([m.afz for m in uav_sp])
+    assert down == pytest.approx(-(series["uav_u_z"] + series["uav_oa_z"]), abs=1e-6)
+
+
+def test_mavlogdump_reads_the_tlog_as_csv_and_json(consensus_run):
+    exp, _, run_dir = consensus_run
+    script = Path(sys.executable).with_name("mavlogdump.py")
+    command = [sys.executable, str(script)] if script.exists() else [shutil.which("mavlogdump.py")]
+    assert command[-1] is not None, "mavlogdump.py (installed with pymavlink) not found"
+    out = subprocess.run(
+        [*command, "--format", "csv", "--types", "LOCAL_POSITION_NED", str(run_dir / "run.tlog")],
+        capture_output=True, text=True, check=True, timeout=120).stdout.splitlines()
+    header = out[0].split(",")
+    rows = [dict(zip(header, line.split(","), strict=True)) for line in out[1:] if line]
+    series = read_timeseries(run_dir)
+    # mavlogdump's csv carries no source column: the UAV's rows are the ones with z < 0 (up)
+    uav_rows = [r for r in rows if float(r["LOCAL_POSITION_NED.z"]) < -0.01]
+    assert len(uav_rows) == len(series["time_s"])
+    east = np.array([float(r["LOCAL_POSITION_NED.y"]) for r in uav_rows])
+    assert east == pytest.approx(series["uav_x_m"], abs=1e-4)
+    stamps = np.array([float(r["timestamp"]) for r in uav_rows]) - exp.sim.epoch_unix_s
+    assert stamps == pytest.approx(series["time_s"], abs=1e-6)
+    js = subprocess.run(
+        [*command, "--format", "json", "--show-source", "--types", "HEARTBEAT",
+         str(run_dir / "run.tlog")], capture_output=True, text=True, check=True, timeout=120)
+    systems = {json.loads(line)["meta"]["srcSystem"] for line in js.stdout.splitlines() if line}
+    assert {exp.uav.system_id, exp.ugv.system_id} <= systems
+
+
+def test_two_runs_give_byte_identical_tlogs(tmp_path, consensus_run):
+    exp, _, first_dir = consensus_run
+    second = claim_directory(tmp_path / "again", force=False)
+    execute_run(exp, ControllerChoice.CONSENSUS, second)
+    assert (second / "run.tlog").read_bytes() == (first_dir / "run.tlog").read_bytes()
+    assert (second / "timeseries.csv").read_bytes() == (first_dir / "timeseries.csv").read_bytes()
+
+
+def test_controllers_know_the_vehicles_only_through_the_wire():
+    """What a controller holds is exactly what LOCAL_POSITION_NED carried: float32 values."""
+    exp = scenario(1)
+    parts = build_participants(exp, ControllerChoice.CONSENSUS)
+    link = Link(0)
+    for endpoint in (parts.uav_link, parts.ugv_link, *parts.controllers):
+        link.attach(endpoint)
+    for endpoint in (parts.uav_link, parts.ugv_link):
+        link.transmit(endpoint, endpoint.telemetry_packets(0.0, heartbeat=True), 0.0)
+    for endpoint in parts.controllers:
+        assert isinstance(endpoint, ControllerEndpoint)
+        assert set(endpoint.known) == {exp.uav.system_id, exp.ugv.system_id}
+        for telemetry in endpoint.known.values():
+            for value in (*telemetry.position_m, *telemetry.velocity_m_s):
+                assert float(np.float32(value)) == value
+        uav = endpoint.known[exp.uav.system_id].position_m
+        assert uav == pytest.approx(exp.uav.position_m, abs=1e-6)
+
+
+def test_interrupted_run_leaves_a_parsable_tlog_and_an_incomplete_marker(tmp_path):
+    exp = shortened(scenario(1), 30.0)
+    run_dir = claim_directory(tmp_path / "interrupted", force=False)
+
+    def interrupt(t: float, _total: float) -> None:
+        if t > 5.0:
+            raise KeyboardInterrupt
+
+    import rvzcli.runs as runs
+
+    with pytest.raises(KeyboardInterrupt):
+        runs.execute_run(exp, ControllerChoice.JOINT, run_dir, interrupt)
+    assert "interrupted" in (run_dir / "INCOMPLETE").read_text()
+    assert not (run_dir / "metrics.csv").exists()
+    messages = read_tlog(run_dir / "run.tlog")
+    assert len(messages) > 100
+    assert math.isclose(max(m.time_boot_ms for m in messages if hasattr(m, "time_boot_ms")) / 1000,
+                        6.0, abs_tol=1.0)
