@@ -39,6 +39,8 @@ class LinkSpec:
     joint_controller_id: int
     uav_controller_id: int
     ugv_controller_id: int
+    lost_link_timeout_s: float  # rvz serve: hold after this long without an obeyed setpoint
+    lost_link_brake_1_s: float  # rvz serve: the UAV's braking gain k while holding, a = -k v
 
     @property
     def tick_s(self) -> float:
@@ -244,7 +246,8 @@ def parse_experiment(text: str, source: str = "<string>") -> Experiment:
     s = section("link")
     link = LinkSpec(s.positive("rate_hz"), s.positive("heartbeat_hz"),
                     s.integer("joint_controller_id", 1, 255), s.integer("uav_controller_id", 1, 255),
-                    s.integer("ugv_controller_id", 1, 255))
+                    s.integer("ugv_controller_id", 1, 255), s.positive("lost_link_timeout_s"),
+                    s.positive("lost_link_brake_1_s"))
     ticks = (1.0 / link.rate_hz) / sim.step_s
     if ticks < 0.999 or abs(ticks - round(ticks)) > 1e-6 * ticks:
         raise s.error("rate_hz", f"the link period 1/rate_hz = {1 / link.rate_hz:g} s must be a whole "
@@ -348,7 +351,8 @@ def to_toml(exp: Experiment) -> str:
     li = exp.link
     doc["link"] = {"rate_hz": li.rate_hz, "heartbeat_hz": li.heartbeat_hz,
                    "joint_controller_id": li.joint_controller_id,
-                   "uav_controller_id": li.uav_controller_id, "ugv_controller_id": li.ugv_controller_id}
+                   "uav_controller_id": li.uav_controller_id, "ugv_controller_id": li.ugv_controller_id,
+                   "lost_link_timeout_s": li.lost_link_timeout_s, "lost_link_brake_1_s": li.lost_link_brake_1_s}
     u = exp.uav
     doc["uav"] = {"position_m": list(u.position_m), "heading_rad": u.heading_rad,
                   "system_id": u.system_id, "mass_kg": u.mass_kg,

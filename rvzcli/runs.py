@@ -13,11 +13,20 @@ import os
 import shutil
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Protocol
 
 from rvzcli.errors import RvzError
 from rvzcli.experiment import Experiment, to_toml
 from rvzcli.link.tlog import TlogWriter
-from rvzcli.sim import TIMESERIES_COLUMNS, ControllerChoice, ProgressCallback, RunResult, simulate
+from rvzcli.sim import (
+    TIMESERIES_COLUMNS,
+    ControllerChoice,
+    ExternalController,
+    ProgressCallback,
+    RunResult,
+    Transport,
+    simulate,
+)
 
 DEFAULT_ROOT = Path("telemetry_logs")
 INCOMPLETE = "INCOMPLETE"
@@ -65,9 +74,19 @@ def _fmt(value: object) -> object:
     return repr(value) if isinstance(value, float) else value
 
 
+MetricRow = tuple[str, object, str, str]
+"""(metric, value, unit, description): one extra row of metrics.csv."""
+
+
+class ReportingTransport(Transport, Protocol):
+    def metric_rows(self) -> list[MetricRow]:
+        """Rows about the external link, appended to metrics.csv."""
+        ...
+
+
 def execute_run(
-    exp: Experiment, choice: ControllerChoice, run_dir: Path,
-    progress: ProgressCallback | None = None,
+    exp: Experiment, choice: ControllerChoice | ExternalController, run_dir: Path,
+    progress: ProgressCallback | None = None, transport: ReportingTransport | None = None,
 ) -> RunResult:
     """Simulate into `run_dir` (already claimed): tlog while running, CSVs when done."""
     marker = run_dir / INCOMPLETE
@@ -75,17 +94,17 @@ def execute_run(
     (run_dir / "experiment.toml").write_text(to_toml(exp), encoding="utf-8")
     try:
         with TlogWriter(run_dir / "run.tlog") as tlog:
-            result = simulate(exp, choice, tlog, progress)
+            result = simulate(exp, choice, tlog, progress, transport)
     except BaseException as exc:  # interrupted or crashed: keep the tlog, say why in the marker
         reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed: {exc!r}"
         marker.write_text(f"incomplete: {reason}\n", encoding="utf-8")
         raise
-    write_results(result, run_dir)
+    write_results(result, run_dir, transport.metric_rows() if transport is not None else ())
     marker.unlink()
     return result
 
 
-def write_results(result: RunResult, run_dir: Path) -> None:
+def write_results(result: RunResult, run_dir: Path, extra_rows: Sequence[MetricRow] = ()) -> None:
     _atomic_csv(run_dir / "timeseries.csv", TIMESERIES_COLUMNS,
                 ([_fmt(v) for v in row] for row in result.timeseries))
     header_rows = [
@@ -99,7 +118,7 @@ def write_results(result: RunResult, run_dir: Path) -> None:
         ("setpoints_rejected", result.setpoints_rejected, "", "setpoints the vehicles refused"),
     ]
     _atomic_csv(run_dir / "metrics.csv", ("metric", "value", "unit", "description"),
-                [*header_rows, *metric_rows, *link_rows])
+                [*header_rows, *metric_rows, *link_rows, *((m, _fmt(v), u, d) for m, v, u, d in extra_rows)])
 
 
 def read_metrics(run_dir: Path) -> dict[str, str]:

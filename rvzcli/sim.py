@@ -5,14 +5,19 @@ LOCAL_POSITION_NED, ATTITUDE) -> the link logs and delivers -> the controllers u
 received and send SET_POSITION_TARGET_LOCAL_NED -> the link logs and delivers -> the vehicles latch
 the setpoints -> the plants advance by [sim] step_s until the next tick, while the metrics integrate
 and the termination conditions are checked at every plant step.
+
+An optional `Transport` (rvzcli.live) carries the link beyond the process: it sees every packet sent
+and is called once per tick after the telemetry, to pace the run and to bring in what peers sent
+(for `rvz serve`, the setpoints of an external controller). Without one, nothing changes.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Protocol
 
 from rvzcli.avoidance import AvoidanceParams
 from rvzcli.control.base import Command, Controller, UavChannel, UgvChannel
@@ -34,6 +39,12 @@ from rvzcli.signals import SetpointKind, Vec3
 class ControllerChoice(StrEnum):
     JOINT = "joint"
     CONSENSUS = "consensus"
+
+
+class ExternalController(StrEnum):
+    """No controller in the process: the vehicles obey setpoints from beyond it (`rvz serve`)."""
+
+    EXTERNAL = "external"
 
 
 TIMESERIES_COLUMNS = (
@@ -58,7 +69,7 @@ class Participants:
     controllers: list[ControllerEndpoint]
 
 
-def build_participants(exp: Experiment, choice: ControllerChoice) -> Participants:
+def build_participants(exp: Experiment, choice: ControllerChoice | ExternalController) -> Participants:
     u, g = exp.uav, exp.ugv
     uav = QuadrotorVehicle(
         QuadrotorParams(u.mass_kg, *u.inertia_kg_m2, u.arm_length_m, u.gravity_m_s2),
@@ -66,6 +77,11 @@ def build_participants(exp: Experiment, choice: ControllerChoice) -> Participant
         u.position_m, u.heading_rad,
     )
     ugv = SkidSteerVehicle(SkidSteerParams(g.x_icr_m), g.x0_m, g.position_m, g.heading_rad)
+    if choice is ExternalController.EXTERNAL:  # each vehicle obeys the joint controller's id or its own
+        li = exp.link
+        return Participants(uav, ugv,
+                            VehicleEndpoint(uav, u.system_id, (li.joint_controller_id, li.uav_controller_id)),
+                            VehicleEndpoint(ugv, g.system_id, (li.joint_controller_id, li.ugv_controller_id)), [])
     avoidance: AvoidanceParams = exp.avoidance
     descent = Descent(DescentParams(exp.descent.kp, exp.descent.kd, exp.descent.trigger_distance_m,
                                     exp.rendezvous.landing_altitude_m))
@@ -98,7 +114,7 @@ def build_participants(exp: Experiment, choice: ControllerChoice) -> Participant
 @dataclass(slots=True)
 class RunResult:
     experiment: Experiment
-    controller: ControllerChoice
+    controller: ControllerChoice | ExternalController
     metrics: RunMetrics
     timeseries: list[tuple[float, ...]]
     packets: int
@@ -109,16 +125,33 @@ class RunResult:
 ProgressCallback = Callable[[float, float], None]
 
 
+class Transport(Protocol):
+    """Carries a run's link beyond the process (rvzcli.live); without one the run is self-contained."""
+
+    def forward(self, packet: bytes, time_s: float) -> None:
+        """Every packet an endpoint transmits (the link's tap)."""
+
+    def start(self, link: Link, parts: Participants) -> None: ...
+
+    def exchange(self, time_s: float) -> Mapping[int, Command]:
+        """After the vehicles' telemetry of the tick at `time_s`: pace, take in and answer what arrived.
+        Returns, by vehicle system id, the commands they hold that no in-process controller made."""
+
+    def finish(self, time_s: float, termination: Termination) -> None: ...
+
+
 def simulate(
-    exp: Experiment, choice: ControllerChoice, tlog: TlogWriter | None = None,
-    progress: ProgressCallback | None = None,
+    exp: Experiment, choice: ControllerChoice | ExternalController, tlog: TlogWriter | None = None,
+    progress: ProgressCallback | None = None, transport: Transport | None = None,
 ) -> RunResult:
     """Run one experiment to landing, collision, divergence or the time limit."""
     parts = build_participants(exp, choice)
-    link = Link(exp.sim.epoch_unix_s * 1_000_000, tlog)
+    link = Link(exp.sim.epoch_unix_s * 1_000_000, tlog, transport.forward if transport is not None else None)
     vehicle_links = (parts.uav_link, parts.ugv_link)
     for endpoint in (*vehicle_links, *parts.controllers):
         link.attach(endpoint)
+    if transport is not None:
+        transport.start(link, parts)
 
     uav_id, ugv_id = exp.uav.system_id, exp.ugv.system_id
     rx, ry, _ = exp.rendezvous.point_m
@@ -148,6 +181,8 @@ def simulate(
         heartbeat = k % heartbeat_every == 0
         for endpoint in vehicle_links:
             link.transmit(endpoint, endpoint.telemetry_packets(t, heartbeat), t)
+        if transport is not None:
+            held.update(transport.exchange(t))
         for endpoint in parts.controllers:
             commands = endpoint.controller.update(t, endpoint.known)
             packets = endpoint.command_packets(commands, t)
@@ -185,6 +220,8 @@ def simulate(
             progress(t, exp.sim.duration_s)
         if ended:
             break
+    if transport is not None:
+        transport.finish(t, termination)
 
     pa, pg = uav.position_m, ugv.position_m
     descent_start = next((c.controller.descent_started_s for c in parts.controllers
@@ -222,4 +259,5 @@ def _row(t: float, pa: Vec3, pg: Vec3, heading: float, rx: float, ry: float,
     )
 
 
-__all__ = ["TIMESERIES_COLUMNS", "ControllerChoice", "RunResult", "SetpointKind", "simulate"]
+__all__ = ["TIMESERIES_COLUMNS", "ControllerChoice", "ExternalController", "RunResult", "SetpointKind", "Transport",
+           "simulate"]

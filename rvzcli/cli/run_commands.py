@@ -10,6 +10,7 @@ import typer
 
 from rvzcli.cli.common import console, err_console, progress_bar, user_errors
 from rvzcli.compare import run_comparison
+from rvzcli.errors import RvzError
 from rvzcli.experiment import Experiment, load_experiment
 from rvzcli.report import comparison_table, run_summary
 from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
@@ -58,10 +59,27 @@ def simulate_command(
     force: Annotated[bool, typer.Option(
         "--force", help="Allow --out to replace a directory that already holds a run.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    link: Annotated[str | None, typer.Option(
+        "--link", "-l", help="Also stream the run live over UDP, paced in real time: udpout:HOST:PORT sends to "
+        "a ground station listening there (mavproxy.py --master=udpin:127.0.0.1:14550), udpin:HOST:PORT "
+        "listens for one (a bare PORT means 127.0.0.1).", show_default=False)] = None,
+    speed: Annotated[float | None, typer.Option(
+        "--speed", help="With --link: simulated seconds per wall-clock second (default 1, real time; inf: "
+        "unpaced).", show_default=False)] = None,
+    connect_timeout: Annotated[float | None, typer.Option(
+        "--connect-timeout", help="With --link udpin: seconds to wait for a first packet from a peer "
+        "(default 60).", show_default=False)] = None,
 ) -> None:
     """Run one experiment: writes run.tlog, metrics.csv, timeseries.csv and experiment.toml."""
     with user_errors():
         exp = resolve_experiment(experiment, obstacles)
+        if link is not None:
+            from rvzcli.cli.live_commands import simulate_over_link
+
+            return simulate_over_link(exp, controller, link, 1.0 if speed is None else speed,
+                                      60.0 if connect_timeout is None else connect_timeout, out, force, quiet)
+        if speed is not None or connect_timeout is not None:
+            raise RvzError("--speed and --connect-timeout need --link")
         run_dir = claim_directory(
             out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{controller.value}"),
             force)

@@ -1,27 +1,40 @@
 """MAVLink endpoints: what a vehicle's autopilot and a controller put on and take off the link.
 
 A vehicle emits HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE and obeys SET_POSITION_TARGET_LOCAL_NED
-addressed to it. A controller emits HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED and keeps the last
-LOCAL_POSITION_NED of each vehicle, which is all it knows of them.
+addressed to it, from its configured controllers only (and, with a signature check, only signed
+ones). A setpoint's time_boot_ms is the time of the telemetry it answers (as every rvz controller
+sends it): one stamped ahead of the vehicle's clock or not newer than the last obeyed is refused;
+one answering earlier telemetry than the latest is obeyed but counted late. A controller emits
+HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED and keeps the last LOCAL_POSITION_NED of each vehicle,
+which is all it knows of them.
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.control.base import Command, Controller
 from rvzcli.link import frames
 from rvzcli.onboard.vehicle import Vehicle
-from rvzcli.signals import Setpoint, SetpointKind, Telemetry, VehicleKind
+from rvzcli.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 
 # type_mask bits set mean "ignore": the UAV takes afx/afy/afz, the UGV vx/vy/vz (NOTES section 2).
 TYPE_MASK = {SetpointKind.ACCELERATION: 3135, SetpointKind.VELOCITY: 3527}
 MAV_TYPE = {VehicleKind.UAV: mavlink2.MAV_TYPE_QUADROTOR, VehicleKind.UGV: mavlink2.MAV_TYPE_GROUND_ROVER}
 VEHICLE_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1
 CONTROLLER_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+SignatureCheck = Callable[[mavlink2.MAVLink_message], "str | None"]
+"""Returns why a received packet's MAVLink 2 signature is not acceptable, or None (rvzcli.link.signing)."""
+
+REFUSAL_REASONS = ("unsigned", "bad signature", "replayed signature", "unknown source", "unsupported frame",
+                   "unsupported type_mask", "non-finite value", "stamped ahead of the vehicle", "out of order")
+"""Every reason a vehicle refuses a setpoint addressed to it, in the order they are checked."""
 
 
 def time_boot_ms(time_s: float) -> int:
@@ -32,35 +45,42 @@ class VehicleEndpoint:
     """A vehicle's autopilot link: telemetry out, setpoints in."""
 
     def __init__(
-        self, vehicle: Vehicle, system_id: int, controllers: Iterable[int] | None = None
+        self, vehicle: Vehicle, system_id: int, controllers: Iterable[int] | None = None,
+        signature_check: SignatureCheck | None = None,
     ) -> None:
         self.vehicle = vehicle
         self.system_id = system_id
         self.allowed_sources = frozenset(controllers) if controllers is not None else None
+        self.signature_check = signature_check
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=VEHICLE_COMPONENT)
         self.wants = frozenset({mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED})
         self.setpoints_accepted = 0
         self.setpoints_rejected: Counter[str] = Counter()
+        self.setpoints_late = 0  # obeyed, but answering telemetry older than the latest sent
+        self.clock_ms: int | None = None  # time_boot_ms of the latest telemetry sent
+        self.last_setpoint_ms: int | None = None
+        self.last_setpoint: Setpoint | None = None
 
     def telemetry_packets(self, time_s: float, heartbeat: bool) -> list[bytes]:
         t = self.vehicle.telemetry(time_s)
         ms = time_boot_ms(time_s)
+        self.clock_ms = ms
         x, y, z = frames.enu_to_ned(t.position_m)
         vx, vy, vz = frames.enu_to_ned(t.velocity_m_s)
         roll, pitch, yaw = frames.attitude_enu_to_ned(t.roll_rad, t.pitch_rad, t.yaw_rad)
         mav = self.mav
         packets = []
         if heartbeat:
-            packets.append(
-                mav.heartbeat_encode(
-                    MAV_TYPE[self.vehicle.kind], mavlink2.MAV_AUTOPILOT_GENERIC,
-                    mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED,
-                    0, mavlink2.MAV_STATE_ACTIVE,
-                ).pack(mav)
-            )
+            packets.append(self.heartbeat_packet())
         packets.append(mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz).pack(mav))
         packets.append(mav.attitude_encode(ms, roll, pitch, yaw, 0.0, 0.0, 0.0).pack(mav))
         return packets
+
+    def heartbeat_packet(self, state: int = mavlink2.MAV_STATE_ACTIVE) -> bytes:
+        return self.mav.heartbeat_encode(
+            MAV_TYPE[self.vehicle.kind], mavlink2.MAV_AUTOPILOT_GENERIC,
+            mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED, 0, state,
+        ).pack(self.mav)
 
     def receive(self, message: mavlink2.MAVLink_message) -> None:
         if message.get_msgId() != mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
@@ -71,21 +91,33 @@ class VehicleEndpoint:
         if reason is not None:
             self.setpoints_rejected[reason] += 1
             return
-        kind = self.vehicle.accepts
-        if kind is SetpointKind.ACCELERATION:
-            vector = frames.ned_to_enu((message.afx, message.afy, message.afz))
-        else:
-            vector = frames.ned_to_enu((message.vx, message.vy, message.vz))
-        self.vehicle.hold(Setpoint(kind, vector))
+        setpoint = Setpoint(self.vehicle.accepts, self._vector(message))
+        self.vehicle.hold(setpoint)
         self.setpoints_accepted += 1
+        self.last_setpoint, self.last_setpoint_ms = setpoint, message.time_boot_ms
+        if self.clock_ms is not None and message.time_boot_ms < self.clock_ms:
+            self.setpoints_late += 1
+
+    def _vector(self, message: mavlink2.MAVLink_message) -> Vec3:
+        if self.vehicle.accepts is SetpointKind.ACCELERATION:
+            return frames.ned_to_enu((message.afx, message.afy, message.afz))
+        return frames.ned_to_enu((message.vx, message.vy, message.vz))
 
     def _refusal(self, message: mavlink2.MAVLink_message) -> str | None:
+        if self.signature_check is not None and (reason := self.signature_check(message)) is not None:
+            return reason
         if self.allowed_sources is not None and message.get_srcSystem() not in self.allowed_sources:
             return "unknown source"
         if message.coordinate_frame != mavlink2.MAV_FRAME_LOCAL_NED:
             return "unsupported frame"
         if message.type_mask != TYPE_MASK[self.vehicle.accepts]:
             return "unsupported type_mask"
+        if not all(map(math.isfinite, self._vector(message))):
+            return "non-finite value"
+        if self.clock_ms is not None and message.time_boot_ms > self.clock_ms:
+            return "stamped ahead of the vehicle"
+        if self.last_setpoint_ms is not None and message.time_boot_ms <= self.last_setpoint_ms:
+            return "out of order"
         return None
 
 

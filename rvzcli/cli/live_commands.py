@@ -1,0 +1,151 @@
+"""`rvz serve`, and the live side of `rvz simulate --link`: runs whose link reaches beyond the process."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from rvzcli.cli.common import console, err_console, progress_bar, user_errors
+from rvzcli.cli.run_commands import resolve_experiment
+from rvzcli.errors import RvzError
+from rvzcli.experiment import Experiment
+from rvzcli.link.signing import load_signing_key
+from rvzcli.link.udp import Direction, UdpPort, parse_link_address
+from rvzcli.live import LiveOptions, LiveTransport, Pacing
+from rvzcli.report import run_summary
+from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
+from rvzcli.sim import ControllerChoice, ExternalController, RunResult
+
+DEFAULT_SERVE_LINK = "udpin:127.0.0.1:14555"
+
+LINK_HELP = ("UDP link, mavutil style: udpout:HOST:PORT sends to a ground station listening there "
+             "(e.g. mavproxy.py --master=udpin:127.0.0.1:14550); udpin:HOST:PORT listens and answers whoever "
+             "sends to it. A bare PORT means host 127.0.0.1.")
+SPEED_HELP = ("Simulated seconds per wall-clock second when paced in real time (1 = real time); "
+              "inf runs as fast as the machine goes.")
+CONNECT_HELP = ("With udpin: seconds to wait for a first packet from a peer before giving up "
+                "(in lock-step, also for the controller's first answer).")
+
+
+class ServeController(StrEnum):
+    EXTERNAL = ExternalController.EXTERNAL.value
+
+
+class PacingChoice(StrEnum):
+    LOCKSTEP = Pacing.LOCKSTEP.value
+    REALTIME = Pacing.REALTIME.value
+
+
+def _positive(name: str, value: float) -> float:
+    if not value > 0:  # also refuses NaN
+        raise RvzError(f"{name} must be > 0, got {value:g}")
+    return value
+
+
+def run_over_link(
+    exp: Experiment, choice: ControllerChoice | ExternalController, link: str, options: LiveOptions,
+    out: Path | None, force: bool, quiet: bool,
+) -> tuple[RunResult, LiveTransport, Path]:
+    """Open the UDP link, wait for a peer if listening, then run into a claimed run directory."""
+    address = parse_link_address(link)
+    run_dir = claim_directory(
+        out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{choice.value}"), force)
+    try:
+        port = UdpPort(address)
+    except RvzError:
+        _remove_if_empty(run_dir)
+        raise
+    with port:
+        external = choice is ExternalController.EXTERNAL
+        transport = LiveTransport(exp, port, options, external)
+        who = "the external controller" if external else "a ground station"
+        try:
+            transport.wait_for_peer(lambda: err_console.print(
+                f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."))
+        except RvzError:
+            _remove_if_empty(run_dir)
+            raise
+        if address.direction is Direction.OUT:
+            err_console.print(f"sending to {address} ({options.describe()})")
+        with progress_bar(quiet) as bar:
+            task = bar.add_task(f"{exp.name} / {choice.value} over {address}", total=exp.sim.duration_s,
+                                sim_time="")
+            result = execute_run(exp, choice, run_dir, lambda t, _total: bar.update(
+                task, completed=t, sim_time=f"t = {t:6.1f} s"), transport)
+    return result, transport, run_dir
+
+
+def _remove_if_empty(run_dir: Path) -> None:
+    if run_dir.is_dir() and not any(run_dir.iterdir()):
+        run_dir.rmdir()
+
+
+def live_summary(result: RunResult, transport: LiveTransport, run_dir: Path) -> Table:
+    table = run_summary(result, run_dir)
+    for label, value, unit in transport.summary_rows():
+        table.add_row(label, value, unit)
+    return table
+
+
+def simulate_over_link(
+    exp: Experiment, controller: ControllerChoice, link: str, speed: float, connect_timeout: float,
+    out: Path | None, force: bool, quiet: bool,
+) -> None:
+    """`rvz simulate --link`: the usual run, streamed live to the UDP peers."""
+    options = LiveOptions(Pacing.REALTIME, _positive("--speed", speed),
+                          connect_timeout_s=_positive("--connect-timeout", connect_timeout))
+    result, transport, run_dir = run_over_link(exp, controller, link, options, out, force, quiet)
+    console.print(live_summary(result, transport, run_dir))
+
+
+def serve_command(
+    experiment: Annotated[Path | None, typer.Argument(
+        help="Experiment TOML file (default: the paper's scenario 1). The external controller reads the "
+             "same file.", show_default=False)] = None,
+    controller: Annotated[ServeController, typer.Option(
+        "--controller", "-c", help="Who commands the vehicles: external = a separate process over the link "
+        "(e.g. experiments/external_consensus.py).")] = ServeController.EXTERNAL,
+    link: Annotated[str, typer.Option("--link", "-l", help=LINK_HELP)] = DEFAULT_SERVE_LINK,
+    mode: Annotated[PacingChoice, typer.Option(
+        "--mode", "-m", help="lockstep: simulated time advances only once every vehicle's controller has "
+        "answered the tick (deterministic); realtime: each tick lasts 1/rate_hz wall-clock seconds divided by "
+        "--speed, and late answers are applied at the next tick.")] = PacingChoice.LOCKSTEP,
+    speed: Annotated[float, typer.Option("--speed", help=SPEED_HELP + " Real-time mode only.")] = 1.0,
+    signing_key_file: Annotated[Path | None, typer.Option(
+        "--signing-key-file", help="Obey only MAVLink 2 setpoints signed with this key: a file holding 64 hex "
+        "digits, or a passphrase (its SHA-256 is the key, as MAVProxy's 'signing setup').",
+        show_default=False)] = None,
+    answer_timeout: Annotated[float, typer.Option(
+        "--answer-timeout", help="Lock-step: wall-clock seconds to wait for a tick's answers before going on "
+        "without them (counted; the vehicle then holds after \\[link] lost_link_timeout_s).")] = 2.0,
+    connect_timeout: Annotated[float, typer.Option("--connect-timeout", help=CONNECT_HELP)] = 60.0,
+    out: Annotated[Path | None, typer.Option(
+        "--out", "-o", help="Run directory. Default: a new telemetry_logs/<experiment>-external[-N].",
+        show_default=False)] = None,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Allow --out to replace a directory that already holds a run.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Run the plants and obey setpoints from an external controller over UDP; writes the usual run directory."""
+    with user_errors():
+        if mode is PacingChoice.LOCKSTEP and speed != 1.0:
+            raise RvzError("--speed applies to --mode realtime only (lock-step runs as fast as the controller)")
+        key = load_signing_key(signing_key_file) if signing_key_file is not None else None
+        options = LiveOptions(Pacing(mode.value), _positive("--speed", speed),
+                              _positive("--answer-timeout", answer_timeout),
+                              _positive("--connect-timeout", connect_timeout), key)
+        exp = resolve_experiment(experiment, None)
+        result, transport, run_dir = run_over_link(exp, ExternalController(controller.value), link, options,
+                                                   out, force, quiet)
+    console.print(live_summary(result, transport, run_dir))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("serve")(serve_command)
+
+
+__all__ = ["register", "simulate_over_link"]

@@ -1,0 +1,161 @@
+"""The pieces of the UDP link: addresses, framing, signing, what a vehicle refuses, the new keys."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import socket
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, encoder, setpoint
+
+from conftest import EXPERIMENTS, scenario
+from rvzcli.experiment import ExperimentError, parse_experiment
+from rvzcli.link.bus import Link
+from rvzcli.link.endpoints import REFUSAL_REASONS
+from rvzcli.link.signing import SignatureCheck, SigningKeyError, load_signing_key
+from rvzcli.link.udp import Direction, Framer, LinkAddress, LinkAddressError, UdpPort, parse_link_address
+from rvzcli.sim import ExternalController, build_participants
+
+KEY = hashlib.sha256(b"test key").digest()
+
+
+@pytest.mark.parametrize(("text", "expected"), [
+    ("udpout:127.0.0.1:14550", LinkAddress(Direction.OUT, "127.0.0.1", 14550)),
+    ("udpin:0.0.0.0:14555", LinkAddress(Direction.IN, "0.0.0.0", 14555)),
+    ("udpin:14555", LinkAddress(Direction.IN, "127.0.0.1", 14555)),  # loopback unless named
+    ("udpout:localhost:9", LinkAddress(Direction.OUT, "127.0.0.1", 9)),
+])
+def test_link_addresses(text, expected):
+    assert parse_link_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["udp", "serial:/dev/ttyUSB0", "udpin:", "udpin:127.0.0.1:0", "udpout:1:99999"])
+def test_bad_link_addresses_are_one_line(text):
+    with pytest.raises(LinkAddressError) as raised:
+        parse_link_address(text)
+    assert "\n" not in str(raised.value) and text in str(raised.value)
+
+
+def test_sockets_stay_on_the_loopback_interface():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        free = probe.getsockname()[1]
+    with UdpPort(parse_link_address(f"udpin:{free}")) as listening:
+        assert listening.local == ("127.0.0.1", free)
+    with UdpPort(parse_link_address("udpout:127.0.0.1:14550")) as sending:
+        assert sending.local[0] == "127.0.0.1"
+        assert sending.peers == [("127.0.0.1", 14550)]
+
+
+def test_the_framer_splits_whole_packets_from_garbage():
+    mav = encoder(UAV_CTRL, KEY)
+    a, b = setpoint(mav, UAV, 20, (1.0, 2.0, 3.0)), setpoint(encoder(UGV_CTRL), UGV, 20, (0.5, 0.0, 0.0))
+    bad_crc = bytearray(b)
+    bad_crc[-2] ^= 1
+    pieces = list(Framer().split(b"xx" + a + b + bytes(bad_crc) + a[:15]))
+    kinds = [(p.message.get_type() if p.message else "junk", len(p.data)) for p in pieces]
+    assert kinds == [("junk", 2), ("SET_POSITION_TARGET_LOCAL_NED", len(a)), ("SET_POSITION_TARGET_LOCAL_NED", len(b)),
+                     ("junk", len(b) + 15)]
+    assert pieces[1].data == a  # signature included: the vehicle checks it
+
+
+def signed(key: bytes, timestamp: int, ms: int = 20, system: int = UAV_CTRL) -> M.MAVLink_message:
+    packet = setpoint(encoder(system, key, timestamp), UAV, ms, (1.0, 0.0, 0.0))
+    return M.MAVLink(None).decode(bytearray(packet))
+
+
+def test_signature_check_accepts_the_key_and_refuses_the_rest():
+    check = SignatureCheck(KEY)
+    assert check(signed(KEY, 1000)) is None
+    assert check(signed(KEY, 1000)) == "replayed signature"  # same stream, same timestamp
+    assert check(signed(KEY, 999)) == "replayed signature"
+    assert check(signed(KEY, 1001)) is None
+    assert check(signed(KEY, 1, system=UGV_CTRL)) is None  # another stream has its own clock
+    assert check(signed(bytes(32), 5000)) == "bad signature"
+    unsigned = M.MAVLink(None).decode(bytearray(setpoint(encoder(UAV_CTRL), UAV, 20, (1.0, 0.0, 0.0))))
+    assert check(unsigned) == "unsigned"
+
+
+def test_a_forged_packet_does_not_block_the_real_controller():
+    """pymavlink's own check_signature records a stream's timestamp before comparing the signature."""
+    check = SignatureCheck(KEY)
+    assert check(signed(bytes(32), 2**47)) == "bad signature"  # a forgery from the far future
+    assert check(signed(KEY, 1000)) is None
+
+
+def test_signing_keys_from_hex_or_passphrase(tmp_path):
+    hex_file, phrase_file, empty = tmp_path / "hex", tmp_path / "phrase", tmp_path / "empty"
+    hex_file.write_text(KEY.hex().upper() + "\n")
+    phrase_file.write_text("correct horse\n")
+    empty.write_text("  \n")
+    assert load_signing_key(hex_file) == KEY
+    assert load_signing_key(phrase_file) == hashlib.sha256(b"correct horse").digest()  # MAVProxy's rule
+    with pytest.raises(SigningKeyError, match="empty"):
+        load_signing_key(empty)
+
+
+def external_vehicles(signing: bool = False):
+    parts = build_participants(scenario(1), ExternalController.EXTERNAL)
+    link = Link(0)
+    for endpoint in (parts.uav_link, parts.ugv_link):
+        link.attach(endpoint)
+        if signing:
+            endpoint.signature_check = SignatureCheck(KEY)
+        link.transmit(endpoint, endpoint.telemetry_packets(0.1, heartbeat=False), 0.1)  # vehicle clock: 100 ms
+    return parts, link
+
+
+@pytest.mark.parametrize(("packet", "reason"), [
+    (setpoint(encoder(UAV_CTRL), UAV, 100, (math.inf, 0.0, 0.0)), "non-finite value"),
+    (setpoint(encoder(UAV_CTRL), UAV, 100, (1.0, 0.0, 0.0), frame=M.MAV_FRAME_LOCAL_ENU), "unsupported frame"),
+    (setpoint(encoder(UAV_CTRL), UAV, 100, (1.0, 0.0, 0.0), type_mask=3527), "unsupported type_mask"),
+    (setpoint(encoder(UGV_CTRL), UAV, 100, (1.0, 0.0, 0.0)), "unknown source"),  # the UGV's controller
+    (setpoint(encoder(UAV_CTRL), UAV, 120, (1.0, 0.0, 0.0)), "stamped ahead of the vehicle"),
+    (setpoint(encoder(UAV_CTRL), UAV, 100, (1.0, 0.0, 0.0)), "unsigned"),
+])
+def test_what_a_vehicle_refuses(packet, reason):
+    parts, link = external_vehicles(signing=reason == "unsigned")
+    link.inject([packet], 0.1)
+    assert parts.uav_link.setpoints_rejected == {reason: 1}
+    assert parts.uav_link.setpoints_accepted == 0
+    assert parts.uav.accel_setpoint == (0.0, 0.0, 0.0)  # still hovering
+    assert reason in REFUSAL_REASONS
+
+
+def test_a_vehicle_obeys_in_order_and_counts_late_answers():
+    parts, link = external_vehicles()
+    mav = encoder(UAV_CTRL)
+    link.inject([setpoint(mav, UAV, 80, (1.0, 2.0, -3.0))], 0.1)  # answers older telemetry: late, obeyed
+    assert parts.uav.accel_setpoint == (2.0, 1.0, 3.0)  # NED -> ENU
+    assert (parts.uav_link.setpoints_accepted, parts.uav_link.setpoints_late) == (1, 1)
+    link.inject([setpoint(mav, UAV, 60, (9.0, 9.0, 9.0)), setpoint(mav, UAV, 80, (9.0, 9.0, 9.0))], 0.1)
+    assert parts.uav_link.setpoints_rejected == {"out of order": 2}
+    link.inject([setpoint(mav, UAV, 100, (0.0, 0.5, 0.0))], 0.1)
+    assert parts.uav.accel_setpoint == (0.5, 0.0, -0.0)
+    assert parts.uav_link.setpoints_late == 1
+
+
+def test_external_vehicles_obey_the_joint_id_or_their_own_controller():
+    exp = scenario(1)
+    parts = build_participants(exp, ExternalController.EXTERNAL)
+    assert parts.controllers == []
+    assert parts.uav_link.allowed_sources == {exp.link.joint_controller_id, exp.link.uav_controller_id}
+    assert parts.ugv_link.allowed_sources == {exp.link.joint_controller_id, exp.link.ugv_controller_id}
+
+
+SCENARIO1 = (EXPERIMENTS / "scenario1.toml").read_text()
+
+
+@pytest.mark.parametrize(("pattern", "replacement", "expected"), [
+    (r"^lost_link_timeout_s = .*$", "lost_link_timeout_s = 0", "[link] lost_link_timeout_s: must be > 0"),
+    (r"^lost_link_brake_1_s = .*$", "", "[link] lost_link_brake_1_s: missing key"),
+])
+def test_the_lost_link_keys_are_validated(pattern, replacement, expected):
+    text, n = re.subn(pattern, replacement, SCENARIO1, count=1, flags=re.MULTILINE)
+    assert n == 1
+    with pytest.raises(ExperimentError, match=re.escape(expected)):
+        parse_experiment(text, "x.toml")
+    assert "lost_link_timeout_s" in (EXPERIMENTS / "scenario2.toml").read_text()
