@@ -25,12 +25,16 @@ class Comparison:
     notes: list[str]
 
 
+def run_directory(out_dir: Path, scenario: int, controller: str) -> Path:
+    return out_dir / f"scenario{scenario}-{controller}"
+
+
 def run_comparison(scenarios: Sequence[int], out_dir: Path, bar: Progress | None = None) -> Comparison:
     experiments = {s: load_experiment(scenario_path(s)) for s in scenarios}
     results: dict[tuple[int, str], RunResult] = {}
     for s, exp in experiments.items():
         for controller in CONTROLLERS:
-            run_dir = out_dir / f"scenario{s}-{controller.value}"
+            run_dir = run_directory(out_dir, s, controller.value)
             run_dir.mkdir()
             task = None
             if bar is not None:

@@ -17,6 +17,7 @@ import tomlkit
 
 from rvzcli.avoidance import AvoidanceParams, Clearance, Obstacle
 from rvzcli.errors import RvzError
+from rvzcli.link.frames import Geodetic
 from rvzcli.signals import Vec3
 
 
@@ -113,6 +114,7 @@ class Experiment:
     consensus: ConsensusSpec
     joint: JointSpec
     descent: DescentSpec
+    home: Geodetic  # where the paper frame's origin is on the Earth (GLOBAL_POSITION_INT)
     source: str = field(default="<memory>", compare=False)
 
     def without_obstacles(self) -> Experiment:
@@ -202,7 +204,7 @@ class _Section:
 
 
 SECTIONS = ("experiment", "sim", "link", "uav", "ugv", "rendezvous", "obstacles", "avoidance",
-            "consensus", "joint", "descent")
+            "consensus", "joint", "descent", "home")
 
 
 def load_experiment(path: Path) -> Experiment:
@@ -330,8 +332,14 @@ def parse_experiment(text: str, source: str = "<string>") -> Experiment:
     descent = DescentSpec(s.positive("kp"), s.positive("kd"), s.positive("trigger_distance_m"))
     s.finish()
 
+    s = section("home")
+    home = Geodetic(s.number("latitude_deg", lambda v: -90.0 < v < 90.0, "strictly between -90 and 90"),
+                    s.number("longitude_deg", lambda v: -180.0 <= v <= 180.0, "between -180 and 180"),
+                    s.number("altitude_m", lambda v: -1000.0 <= v <= 100_000.0, "between -1000 and 100000"))
+    s.finish()
+
     return Experiment(name, description, sim, link, uav, ugv, rendezvous, tuple(obstacles), avoidance,
-                      consensus, joint, descent, source)
+                      consensus, joint, descent, home, source)
 
 
 # ----------------------------------------------------------------------------------------- writing
@@ -372,6 +380,9 @@ def to_toml(exp: Experiment) -> str:
     doc["joint"] = {"k_r": j.k_r, "lqr_q": list(j.lqr_q), "lqr_r": list(j.lqr_r)}
     d = exp.descent
     doc["descent"] = {"kp": d.kp, "kd": d.kd, "trigger_distance_m": d.trigger_distance_m}
+    h = exp.home
+    doc["home"] = {"latitude_deg": h.latitude_deg, "longitude_deg": h.longitude_deg,
+                   "altitude_m": h.altitude_m}
     obstacles = tomlkit.aot()
     for o in exp.obstacles:
         obstacles.append(tomlkit.item({"position_m": list(o.position_m), "radius_m": o.radius_m}))

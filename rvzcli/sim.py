@@ -89,8 +89,8 @@ def build_participants(exp: Experiment, choice: ControllerChoice) -> Participant
     controller_ids = [c.system_id for c in controllers]
     return Participants(
         uav, ugv,
-        VehicleEndpoint(uav, u.system_id, controller_ids),
-        VehicleEndpoint(ugv, g.system_id, controller_ids),
+        VehicleEndpoint(uav, u.system_id, controller_ids, home=exp.home),
+        VehicleEndpoint(ugv, g.system_id, controller_ids, home=exp.home),
         [ControllerEndpoint(c, vehicle_ids) for c in controllers],
     )
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from rvzcli.experiment import Experiment, load_experiment
+from rvzcli.runs import claim_directory, execute_run
 from rvzcli.sim import ControllerChoice, RunResult, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,6 +27,24 @@ def shortened(exp: Experiment, duration_s: float) -> Experiment:
 def full_runs() -> dict[tuple[int, str], RunResult]:
     """The four runs of `rvz compare` (no files), computed once per test session."""
     return {(n, c.value): simulate(scenario(n), c) for n in (1, 2) for c in ControllerChoice}
+
+
+@pytest.fixture(scope="session")
+def written_run(tmp_path_factory: pytest.TempPathFactory):
+    """`written_run(scenario, controller, duration_s)`: a run directory on disk (tlog, CSVs,
+    experiment.toml), simulated once per session. Tests must not write into it."""
+    cache: dict[tuple[int, str, float], Path] = {}
+
+    def make(n: int, controller: str, duration_s: float) -> Path:
+        key = (n, controller, duration_s)
+        if key not in cache:
+            root = tmp_path_factory.mktemp("runs")
+            run_dir = claim_directory(root / f"scenario{n}-{controller}", force=False)
+            execute_run(shortened(scenario(n), duration_s), ControllerChoice(controller), run_dir)
+            cache[key] = run_dir
+        return cache[key]
+
+    return make
 
 
 @pytest.fixture()

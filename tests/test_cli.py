@@ -19,14 +19,16 @@ def invoke(*args: str):
     return result
 
 
-@pytest.mark.parametrize("command", [[], ["simulate"], ["compare"]])
+@pytest.mark.parametrize("command", [[], ["simulate"], ["compare"], ["inspect"], ["plot"], ["replay"]])
 def test_help_explains_every_option(command):
     result = invoke(*command, "--help")
     assert result.exit_code == 0
     text = " ".join(result.output.split())
     for option in {"simulate": ["--controller", "--obstacles", "--out", "--force", "--quiet"],
-                   "compare": ["--scenario", "--out", "--force", "--quiet"]}.get(
-                       command[0] if command else "", ["simulate", "compare"]):
+                   "compare": ["--scenario", "--out", "--force", "--quiet", "--plots"],
+                   "inspect": ["--json"], "plot": ["--out", "--format", "png|svg|pdf"],
+                   "replay": ["--to", "udpout:127.0.0.1:14550", "--speed", "0 = as fast as possible"]}.get(
+                       command[0] if command else "", ["simulate", "compare", "inspect", "plot", "replay"]):
         assert option in text
 
 
@@ -82,9 +84,9 @@ def test_explicit_file_wins_over_obstacles(tmp_path: Path, short_experiment_file
     assert "least clearance to obstacle 2" in result.output
 
 
-def test_compare_prints_table_one_and_writes_compare_csv(tmp_path: Path):
+def test_compare_prints_table_one_and_writes_compare_csv_and_plots(tmp_path: Path):
     out = tmp_path / "cmp"
-    result = invoke("compare", "--scenario", "1", "--out", str(out), "-q")
+    result = invoke("compare", "--scenario", "1", "--out", str(out), "-q", "--plots")
     assert result.exit_code == 0
     assert "TABLE I" in result.output and "TABLE II" not in result.output
     assert "159.72" in result.output and "159.88" in result.output
@@ -96,5 +98,11 @@ def test_compare_prints_table_one_and_writes_compare_csv(tmp_path: Path):
     for r in landing.values():
         rel = (float(r["rvz"]) - float(r["paper"])) / float(r["paper"])
         assert float(r["rel_diff"]) == pytest.approx(rel)
-    assert sorted(p.name for p in out.iterdir()) == ["compare.csv", "scenario1-consensus",
+    assert sorted(p.name for p in out.iterdir()) == ["compare.csv", "plots", "scenario1-consensus",
                                                       "scenario1-joint"]
+    # --plots: both controllers in the same figures, and each run's own figures
+    figures = ["altitude", "distance", "effort", "relative_errors", "trajectories"]
+    assert sorted(p.name for p in (out / "plots").iterdir()) == [f"scenario1-{f}.png" for f in figures]
+    for run in ("scenario1-joint", "scenario1-consensus"):
+        assert sorted(p.name for p in (out / run / "plots").iterdir()) == [f"{f}.png" for f in figures]
+    assert all(p.stat().st_size > 10_000 for p in out.glob("**/*.png"))

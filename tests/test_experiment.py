@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from conftest import EXPERIMENTS
 from rvzcli.cli import app
 from rvzcli.experiment import ExperimentError, load_experiment, parse_experiment, to_toml
+from rvzcli.link.frames import Geodetic
 
 SCENARIO1 = (EXPERIMENTS / "scenario1.toml").read_text()
 
@@ -26,6 +27,7 @@ def test_paper_files_load_with_the_paper_values():
     assert (s1.avoidance.fcr, s1.avoidance.safe_distance_m) == (0.03, 1.0)
     assert (s1.descent.kp, s1.descent.kd, s1.joint.k_r) == (0.02, 0.48, 0.045)
     assert len(s2.obstacles) == 3 and s2.obstacles[:2] == s1.obstacles
+    assert s1.home == s2.home == Geodetic(47.397742, 8.545594, 488.0)  # PX4 SITL's default home
 
 
 def test_resolved_toml_round_trips():
@@ -63,6 +65,13 @@ BAD_FILES = {
     "bool as number": (edit(r"^kd = .*$", "kd = true"), "[descent] kd: must be a number"),
     "bad clearance": (edit(r'^clearance = .*$', 'clearance = "sphere"'),
                       "[avoidance] clearance: must be one of paper, radius"),
+    "missing home": (re.sub(r"\[home\][^\[]*", "", SCENARIO1), "[home]: missing section"),
+    "latitude off the globe": (edit(r"^latitude_deg = .*$", "latitude_deg = 95.0"),
+                               "[home] latitude_deg: must be strictly between -90 and 90, got 95"),
+    "longitude out of range": (edit(r"^longitude_deg = .*$", "longitude_deg = 200"),
+                               "[home] longitude_deg: must be between -180 and 180"),
+    "home altitude as text": (edit(r"^altitude_m = .*$", 'altitude_m = "488 m"'),
+                              "[home] altitude_m: must be a number"),
 }
 
 

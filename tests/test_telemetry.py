@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import scenario, shortened
+from rvzcli.link import frames
 from rvzcli.link.bus import Link
 from rvzcli.link.endpoints import ControllerEndpoint
 from rvzcli.runs import claim_directory, execute_run
@@ -96,7 +98,7 @@ def test_tlog_has_each_system_with_its_type_and_messages(consensus_run):
                          (exp.link.ugv_controller_id, exp.ugv.system_id, 3527)}
     assert all(m.coordinate_frame == 1 for m in setpoints)
     assert {m.get_type() for m in messages if m.get_srcSystem() == exp.uav.system_id} == {
-        "HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE"}
+        "HEARTBEAT", "LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT"}
 
 
 def test_setpoints_in_the_tlog_are_the_logged_commands(consensus_run):
@@ -118,29 +120,106 @@ def test_setpoints_in_the_tlog_are_the_logged_commands(consensus_run):
     assert down == pytest.approx(-(series["uav_u_z"] + series["uav_oa_z"]), abs=1e-6)
 
 
-def test_mavlogdump_reads_the_tlog_as_csv_and_json(consensus_run):
-    exp, _, run_dir = consensus_run
+def mavlogdump(*args: str) -> list[str]:
+    """Run pymavlink's mavlogdump.py (installed with it in this environment); its output lines."""
     script = Path(sys.executable).with_name("mavlogdump.py")
     command = [sys.executable, str(script)] if script.exists() else [shutil.which("mavlogdump.py")]
     assert command[-1] is not None, "mavlogdump.py (installed with pymavlink) not found"
-    out = subprocess.run(
-        [*command, "--format", "csv", "--types", "LOCAL_POSITION_NED", str(run_dir / "run.tlog")],
-        capture_output=True, text=True, check=True, timeout=120).stdout.splitlines()
-    header = out[0].split(",")
-    rows = [dict(zip(header, line.split(","), strict=True)) for line in out[1:] if line]
+    out = subprocess.run([*command, *args], capture_output=True, text=True, check=True, timeout=120)
+    return [line for line in out.stdout.splitlines() if line]
+
+
+def expected_ned(series: dict[str, np.ndarray], prefix: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The timeseries' true positions in MAVLink's frame: N = y, E = x, D = -z (UGV at z = 0)."""
+    east, north = series[f"{prefix}_x_m"], series[f"{prefix}_y_m"]
+    down = -series["uav_z_m"] if prefix == "uav" else np.zeros_like(east)
+    return north, east, down
+
+
+def assert_positions_agree(series, prefix, north, east, down, time_s) -> None:
+    n, e, d = expected_ned(series, prefix)
+    assert len(north) == len(series["time_s"])
+    assert np.asarray(time_s) == pytest.approx(series["time_s"], abs=1e-6)
+    # float32 on the wire; mavlogdump prints every digit of it
+    assert np.asarray(north) == pytest.approx(n, abs=1e-5)
+    assert np.asarray(east) == pytest.approx(e, abs=1e-5)
+    assert np.asarray(down) == pytest.approx(d, abs=1e-5)
+
+
+def test_mavlogdump_text_output_gives_each_vehicles_positions(consensus_run):
+    exp, _, run_dir = consensus_run
     series = read_timeseries(run_dir)
-    # mavlogdump's csv carries no source column: the UAV's rows are the ones with z < 0 (up)
-    uav_rows = [r for r in rows if float(r["LOCAL_POSITION_NED.z"]) < -0.01]
-    assert len(uav_rows) == len(series["time_s"])
-    east = np.array([float(r["LOCAL_POSITION_NED.y"]) for r in uav_rows])
-    assert east == pytest.approx(series["uav_x_m"], abs=1e-4)
-    stamps = np.array([float(r["timestamp"]) for r in uav_rows]) - exp.sim.epoch_unix_s
-    assert stamps == pytest.approx(series["time_s"], abs=1e-6)
-    js = subprocess.run(
-        [*command, "--format", "json", "--show-source", "--types", "HEARTBEAT",
-         str(run_dir / "run.tlog")], capture_output=True, text=True, check=True, timeout=120)
-    systems = {json.loads(line)["meta"]["srcSystem"] for line in js.stdout.splitlines() if line}
-    assert {exp.uav.system_id, exp.ugv.system_id} <= systems
+    lines = mavlogdump("--types", "LOCAL_POSITION_NED", "--show-source", str(run_dir / "run.tlog"))
+    pattern = re.compile(r"LOCAL_POSITION_NED \{(.*)\} srcSystem=(\d+) srcComponent=(\d+)$")
+    by_system: dict[int, list[dict[str, float]]] = {}
+    for line in lines:
+        match = pattern.search(line)
+        assert match, line
+        fields = dict(item.split(" : ") for item in match.group(1).split(", "))
+        by_system.setdefault(int(match.group(2)), []).append({k: float(v) for k, v in fields.items()})
+    assert set(by_system) == {exp.uav.system_id, exp.ugv.system_id}
+    for sysid, prefix in ((exp.uav.system_id, "uav"), (exp.ugv.system_id, "ugv")):
+        rows = by_system[sysid]
+        assert_positions_agree(series, prefix, [r["x"] for r in rows], [r["y"] for r in rows],
+                               [r["z"] for r in rows], [r["time_boot_ms"] / 1000.0 for r in rows])
+
+
+def test_mavlogdump_csv_per_source_system_agrees_with_the_timeseries(consensus_run):
+    exp, _, run_dir = consensus_run
+    series = read_timeseries(run_dir)
+    for sysid, prefix in ((exp.uav.system_id, "uav"), (exp.ugv.system_id, "ugv")):
+        out = mavlogdump("--format", "csv", "--types", "LOCAL_POSITION_NED", "--source-system", str(sysid),
+                         str(run_dir / "run.tlog"))
+        header = out[0].split(",")
+        rows = [dict(zip(header, line.split(","), strict=True)) for line in out[1:]]
+        column = {k: np.array([float(r[f"LOCAL_POSITION_NED.{k}"]) for r in rows]) for k in "xyz"}
+        stamps = np.array([float(r["timestamp"]) for r in rows]) - exp.sim.epoch_unix_s
+        assert_positions_agree(series, prefix, column["x"], column["y"], column["z"], stamps)
+
+
+def test_mavlogdump_json_with_source_agrees_with_the_timeseries(consensus_run):
+    exp, _, run_dir = consensus_run
+    series = read_timeseries(run_dir)
+    lines = mavlogdump("--format", "json", "--show-source", "--types", "LOCAL_POSITION_NED,HEARTBEAT",
+                       str(run_dir / "run.tlog"))
+    records = [json.loads(line) for line in lines]
+    heartbeats = {(r["meta"]["srcSystem"], r["meta"]["srcComponent"]): r["data"]["type"]
+                  for r in records if r["meta"]["type"] == "HEARTBEAT"}
+    assert heartbeats == {(exp.uav.system_id, 1): MAV_TYPE_QUADROTOR, (exp.ugv.system_id, 1): MAV_TYPE_GROUND_ROVER,
+                          (exp.link.uav_controller_id, 191): MAV_TYPE_ONBOARD_CONTROLLER,
+                          (exp.link.ugv_controller_id, 191): MAV_TYPE_ONBOARD_CONTROLLER}
+    for sysid, prefix in ((exp.uav.system_id, "uav"), (exp.ugv.system_id, "ugv")):
+        rows = [r for r in records if r["meta"]["type"] == "LOCAL_POSITION_NED" and r["meta"]["srcSystem"] == sysid]
+        data = [r["data"] for r in rows]
+        assert_positions_agree(series, prefix, [d["x"] for d in data], [d["y"] for d in data],
+                               [d["z"] for d in data],
+                               [r["meta"]["timestamp"] - exp.sim.epoch_unix_s for r in rows])
+
+
+def test_global_position_int_puts_the_paper_frame_on_the_map_at_home(consensus_run):
+    """GLOBAL_POSITION_INT, read back with mavlogdump and converted back with the inverse of rvz's
+    conversion, is the true position to the message's resolution (1e-7 deg, 1 mm)."""
+    exp, _, run_dir = consensus_run
+    series = read_timeseries(run_dir)
+    lines = mavlogdump("--format", "json", "--show-source", "--types", "GLOBAL_POSITION_INT",
+                       str(run_dir / "run.tlog"))
+    records = [json.loads(line) for line in lines]
+    for sysid, prefix in ((exp.uav.system_id, "uav"), (exp.ugv.system_id, "ugv")):
+        data = [r["data"] for r in records if r["meta"]["srcSystem"] == sysid]
+        assert len(data) == len(series["time_s"])
+        enu = np.array([frames.geodetic_to_enu(
+            frames.Geodetic(d["lat"] * 1e-7, d["lon"] * 1e-7, d["alt"] / 1000.0), exp.home) for d in data])
+        up = series["uav_z_m"] if prefix == "uav" else np.zeros(len(data))
+        # 1e-7 deg is 1.1 cm of latitude, 0.75 cm of longitude at 47.4 deg: rounding is half that
+        assert enu[:, 0] == pytest.approx(series[f"{prefix}_x_m"], abs=0.005)
+        assert enu[:, 1] == pytest.approx(series[f"{prefix}_y_m"], abs=0.006)
+        assert enu[:, 2] == pytest.approx(up, abs=0.001)
+        assert np.array([d["relative_alt"] for d in data]) / 1000.0 == pytest.approx(up, abs=0.001)
+        assert [d["time_boot_ms"] for d in data] == [round(t * 1000) for t in series["time_s"]]
+    # the home itself: the UGV starts 1 m north of it (p_g0 = [0, 1])
+    first_ugv = next(r["data"] for r in records if r["meta"]["srcSystem"] == exp.ugv.system_id)
+    assert first_ugv["lon"] == round(exp.home.longitude_deg * 1e7)
+    assert first_ugv["alt"] == round(exp.home.altitude_m * 1000)
 
 
 def test_two_runs_give_byte_identical_tlogs(tmp_path, consensus_run):

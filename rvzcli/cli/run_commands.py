@@ -15,6 +15,7 @@ from rvzcli.report import comparison_table, run_summary
 from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
 from rvzcli.scenarios import scenario_path
 from rvzcli.sim import ControllerChoice
+from rvzcli.telemetry.plot import write_comparison_plots
 
 
 class ObstacleSet(StrEnum):
@@ -82,6 +83,9 @@ def compare_command(
     force: Annotated[bool, typer.Option(
         "--force", help="Allow --out to replace a directory that already holds results.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    plots: Annotated[bool, typer.Option(
+        "--plots", help="Also draw the figures (PNG): each run's in its plots/, and both controllers of "
+        "a scenario in the same figures in plots/ of the output directory.")] = False,
 ) -> None:
     """Run both controllers on the paper's scenarios; print Tables I and II beside rvz's numbers."""
     scenarios = (1, 2) if scenario is ScenarioChoice.ALL else (int(scenario.value),)
@@ -94,6 +98,10 @@ def compare_command(
         console.print(comparison_table(comparison.rows, s))
     for note in comparison.notes:
         console.print(f"- {note}", soft_wrap=False)
+    if plots:
+        with user_errors():
+            figures = write_comparison_plots(comparison, out_dir)
+        console.print(f"{len(figures)} figures written to {out_dir}/plots and each run's plots/")
     console.print(f"compare.csv and the runs written to {out_dir}")
 
 

@@ -1,12 +1,14 @@
 """MAVLink endpoints: what a vehicle's autopilot and a controller put on and take off the link.
 
-A vehicle emits HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE and obeys SET_POSITION_TARGET_LOCAL_NED
-addressed to it. A controller emits HEARTBEAT and SET_POSITION_TARGET_LOCAL_NED and keeps the last
-LOCAL_POSITION_NED of each vehicle, which is all it knows of them.
+A vehicle emits HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE and (given a home) GLOBAL_POSITION_INT and
+obeys SET_POSITION_TARGET_LOCAL_NED addressed to it. A controller emits HEARTBEAT and
+SET_POSITION_TARGET_LOCAL_NED, announces the start of the UAV's descent with a STATUSTEXT, and keeps
+the last LOCAL_POSITION_NED of each vehicle, which is all it knows of them.
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterable
 
@@ -24,17 +26,38 @@ VEHICLE_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1
 CONTROLLER_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
 
 
+# STATUSTEXT a controller sends once, in the tick its descent PD switches to the landing altitude
+DESCENT_STARTED_TEXT = "rvz: descent started"
+
+
 def time_boot_ms(time_s: float) -> int:
     return round(time_s * 1000.0) & 0xFFFFFFFF
+
+
+def _int16(value: float) -> int:
+    return max(-32768, min(32767, round(value)))
+
+
+def global_position_int_fields(t: Telemetry, yaw_ned_rad: float, home: frames.Geodetic
+                               ) -> tuple[int, int, int, int, int, int, int, int]:
+    """lat, lon [degE7], alt AMSL and relative_alt [mm], vx, vy, vz NED [cm/s], hdg [cdeg]."""
+    point = frames.enu_to_geodetic(t.position_m, home)
+    vn, ve, vd = frames.enu_to_ned(t.velocity_m_s)
+    return (round(point.latitude_deg * 1e7), round(point.longitude_deg * 1e7),
+            round(point.altitude_m * 1000.0), round((point.altitude_m - home.altitude_m) * 1000.0),
+            _int16(vn * 100.0), _int16(ve * 100.0), _int16(vd * 100.0),
+            round(math.degrees(yaw_ned_rad) * 100.0) % 36000)
 
 
 class VehicleEndpoint:
     """A vehicle's autopilot link: telemetry out, setpoints in."""
 
     def __init__(
-        self, vehicle: Vehicle, system_id: int, controllers: Iterable[int] | None = None
+        self, vehicle: Vehicle, system_id: int, controllers: Iterable[int] | None = None,
+        home: frames.Geodetic | None = None,
     ) -> None:
         self.vehicle = vehicle
+        self.home = home  # the paper frame's origin on the Earth; None: no GLOBAL_POSITION_INT
         self.system_id = system_id
         self.allowed_sources = frozenset(controllers) if controllers is not None else None
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=VEHICLE_COMPONENT)
@@ -60,6 +83,9 @@ class VehicleEndpoint:
             )
         packets.append(mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz).pack(mav))
         packets.append(mav.attitude_encode(ms, roll, pitch, yaw, 0.0, 0.0, 0.0).pack(mav))
+        if self.home is not None:
+            packets.append(mav.global_position_int_encode(
+                ms, *global_position_int_fields(t, yaw, self.home)).pack(mav))
         return packets
 
     def receive(self, message: mavlink2.MAVLink_message) -> None:
@@ -99,6 +125,7 @@ class ControllerEndpoint:
         self.mav = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=CONTROLLER_COMPONENT)
         self.wants = frozenset({mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED})
         self.known: dict[int, Telemetry] = {}
+        self.descent_announced = False
 
     def receive(self, message: mavlink2.MAVLink_message) -> None:
         if message.get_msgId() != mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
@@ -134,4 +161,8 @@ class ControllerEndpoint:
                     TYPE_MASK[command.kind], 0.0, 0.0, 0.0, *vel, *acc, 0.0, 0.0,
                 ).pack(self.mav)
             )
+        if not self.descent_announced and self.controller.descent_started_s is not None:
+            self.descent_announced = True
+            packets.append(self.mav.statustext_encode(
+                mavlink2.MAV_SEVERITY_NOTICE, DESCENT_STARTED_TEXT.encode()).pack(self.mav))
         return packets
