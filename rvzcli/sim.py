@@ -79,9 +79,11 @@ def build_participants(exp: Experiment, choice: ControllerChoice | ExternalContr
     ugv = SkidSteerVehicle(SkidSteerParams(g.x_icr_m), g.x0_m, g.position_m, g.heading_rad)
     if choice is ExternalController.EXTERNAL:  # each vehicle obeys the joint controller's id or its own
         li = exp.link
-        return Participants(uav, ugv,
-                            VehicleEndpoint(uav, u.system_id, (li.joint_controller_id, li.uav_controller_id)),
-                            VehicleEndpoint(ugv, g.system_id, (li.joint_controller_id, li.ugv_controller_id)), [])
+        return Participants(
+            uav, ugv,
+            VehicleEndpoint(uav, u.system_id, (li.joint_controller_id, li.uav_controller_id), home=exp.home),
+            VehicleEndpoint(ugv, g.system_id, (li.joint_controller_id, li.ugv_controller_id), home=exp.home),
+            [])
     avoidance: AvoidanceParams = exp.avoidance
     descent = Descent(DescentParams(exp.descent.kp, exp.descent.kd, exp.descent.trigger_distance_m,
                                     exp.rendezvous.landing_altitude_m))
@@ -105,8 +107,8 @@ def build_participants(exp: Experiment, choice: ControllerChoice | ExternalContr
     controller_ids = [c.system_id for c in controllers]
     return Participants(
         uav, ugv,
-        VehicleEndpoint(uav, u.system_id, controller_ids),
-        VehicleEndpoint(ugv, g.system_id, controller_ids),
+        VehicleEndpoint(uav, u.system_id, controller_ids, home=exp.home),
+        VehicleEndpoint(ugv, g.system_id, controller_ids, home=exp.home),
         [ControllerEndpoint(c, vehicle_ids) for c in controllers],
     )
 
