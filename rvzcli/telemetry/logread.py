@@ -84,7 +84,8 @@ class ReadAccount:
         if self.unknown_ids:
             ids = ", ".join(str(i) for i in sorted(self.unknown_ids)[:5])
             out.append(f"{sum(self.unknown_ids.values())} packet(s) with message ids the '{DIALECT}' "
-                       f"dialect does not define ({ids}) were not counted: their CRC cannot be checked")
+                       f"dialect does not define ({ids}) were not counted: their CRC cannot be checked "
+                       "(bytes that look like a packet, or a private dialect)")
         if self.implausible_timestamps:
             out.append(f"{self.implausible_timestamps} record(s) carry timestamps outside 1980-2100")
         if self.out_of_order_timestamps:
