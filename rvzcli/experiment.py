@@ -6,6 +6,7 @@ the key in one line (`ExperimentError`), so the CLI can print them and exit with
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from collections.abc import Callable, Mapping
@@ -218,10 +219,20 @@ def load_experiment(path: Path) -> Experiment:
 
 
 def parse_experiment(text: str, source: str = "<string>") -> Experiment:
+    return parse_experiment_data(load_raw(text, source), source)
+
+
+def load_raw(text: str, source: str = "<string>") -> dict[str, Any]:
+    """The TOML document as plain Python data, before validation (for overrides, then
+    `parse_experiment_data`)."""
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ExperimentError(f"{source}: not valid TOML: {exc}") from None
+
+
+def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Experiment:
+    """Validate raw TOML data (as `tomllib` gives it) into an Experiment; the same checks as a file."""
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ExperimentError(f"{source}: [{unknown[0]}]: unknown section")
@@ -332,6 +343,55 @@ def parse_experiment(text: str, source: str = "<string>") -> Experiment:
 
     return Experiment(name, description, sim, link, uav, ugv, rendezvous, tuple(obstacles), avoidance,
                       consensus, joint, descent, source)
+
+
+# --------------------------------------------------------------------------------------- overrides
+
+VECTOR_COMPONENTS = ("x", "y", "z")
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any], source: str = "<data>") -> dict[str, Any]:
+    """A deep copy of raw TOML data with dotted keys replaced; validate the result with
+    `parse_experiment_data`.
+
+    Keys: `section.key` (`consensus.k4`), `obstacles.N.key` with N counted from 1 as in the error
+    messages (`obstacles.2.position_m`), and a `.x`/`.y`/`.z` suffix for one entry of a vector
+    (`uav.position_m.z`, `obstacles.1.position_m.x`).
+    """
+    out = copy.deepcopy(dict(data))
+    for dotted, value in overrides.items():
+        _set_dotted(out, dotted, value, source)
+    return out
+
+
+def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> None:
+    def error(message: str) -> ExperimentError:
+        return ExperimentError(f"{source}: {dotted}: {message}")
+
+    parts = dotted.split(".")
+    if len(parts) < 2 or not all(parts):
+        raise error("a key is section.key, e.g. consensus.k4 or obstacles.1.position_m")
+    section, rest = parts[0], parts[1:]
+    if section == "obstacles":
+        obstacles = data.get("obstacles", [])
+        count = len(obstacles) if isinstance(obstacles, list) else 0
+        if not rest[0].isdigit() or not 1 <= int(rest[0]) <= count:
+            raise error(f"obstacles are numbered 1 to {count} in this experiment, got {rest[0]!r}")
+        table, rest = obstacles[int(rest[0]) - 1], rest[1:]
+    elif section in SECTIONS and isinstance(data.get(section), dict):
+        table = data[section]
+    else:
+        raise error(f"the experiment has no section [{section}] (sections: {', '.join(SECTIONS)})")
+    if len(rest) == 1:
+        table[rest[0]] = value
+        return
+    if len(rest) != 2 or rest[1] not in VECTOR_COMPONENTS:
+        raise error("after the key only a vector component x, y or z may follow")
+    key, index = rest[0], VECTOR_COMPONENTS.index(rest[1])
+    current = table.get(key)
+    if not isinstance(current, list) or index >= len(current):
+        raise error(f"{key} is not a vector with a {rest[1]} component")
+    table[key] = [*current[:index], value, *current[index + 1:]]
 
 
 # ----------------------------------------------------------------------------------------- writing

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from rvzcli.cli import run_commands
+from rvzcli.cli import design_commands, run_commands, sweep_commands
 
 app = typer.Typer(
     name="rvz",
@@ -15,5 +15,7 @@ app = typer.Typer(
     add_completion=False,
 )
 run_commands.register(app)
+design_commands.register(app)
+sweep_commands.register(app)
 
 __all__ = ["app"]

@@ -7,9 +7,11 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 
 from rvzcli.cli.common import console, err_console, progress_bar, user_errors
 from rvzcli.compare import run_comparison
+from rvzcli.design.stability import run_warning
 from rvzcli.experiment import Experiment, load_experiment
 from rvzcli.report import comparison_table, run_summary
 from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
@@ -62,6 +64,9 @@ def simulate_command(
     """Run one experiment: writes run.tlog, metrics.csv, timeseries.csv and experiment.toml."""
     with user_errors():
         exp = resolve_experiment(experiment, obstacles)
+        warning = run_warning(exp, controller)
+        if warning is not None:
+            err_console.print(escape(warning), soft_wrap=True)
         run_dir = claim_directory(
             out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{controller.value}"),
             force)
