@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from rvzcli.cli import live_commands, run_commands, telemetry_commands
+from rvzcli.cli import design_commands, live_commands, run_commands, sweep_commands, telemetry_commands
 
 app = typer.Typer(
     name="rvz",
@@ -17,5 +17,7 @@ app = typer.Typer(
 run_commands.register(app)
 live_commands.register(app)
 telemetry_commands.register(app)
+design_commands.register(app)
+sweep_commands.register(app)
 
 __all__ = ["app"]
