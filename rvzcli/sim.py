@@ -10,7 +10,8 @@ and the termination conditions are checked at every plant step.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -19,6 +20,7 @@ from rvzcli.control.base import Command, Controller, UavChannel, UgvChannel
 from rvzcli.control.consensus import ConsensusGains, UavConsensusController, UgvConsensusController
 from rvzcli.control.descent import Descent, DescentParams
 from rvzcli.control.joint import JointController, lqr_gain
+from rvzcli.errors import RvzError
 from rvzcli.experiment import Experiment
 from rvzcli.link.bus import Link
 from rvzcli.link.endpoints import ControllerEndpoint, VehicleEndpoint
@@ -34,6 +36,14 @@ from rvzcli.signals import SetpointKind, Vec3
 class ControllerChoice(StrEnum):
     JOINT = "joint"
     CONSENSUS = "consensus"
+
+
+class Engine(StrEnum):
+    """How `simulate` runs the loop. Both give the same run; `plain` is the reference."""
+
+    AUTO = "auto"  # compiled when it is available, else plain (with a warning)
+    COMPILED = "compiled"
+    PLAIN = "plain"
 
 
 TIMESERIES_COLUMNS = (
@@ -100,7 +110,7 @@ class RunResult:
     experiment: Experiment
     controller: ControllerChoice
     metrics: RunMetrics
-    timeseries: list[tuple[float, ...]]
+    timeseries: Sequence[tuple[float, ...]]  # one row per link tick, TIMESERIES_COLUMNS
     packets: int
     setpoints_accepted: int
     setpoints_rejected: int
@@ -109,11 +119,47 @@ class RunResult:
 ProgressCallback = Callable[[float, float], None]
 
 
+ENGINE_VARIABLE = "RVZ_ENGINE"
+
+
+def resolve_engine(engine: Engine) -> Engine:
+    """`auto` becomes what the environment variable RVZ_ENGINE says (auto, compiled or plain), if set."""
+    if engine is not Engine.AUTO:
+        return engine
+    value = os.environ.get(ENGINE_VARIABLE, "").strip().lower()
+    if not value:
+        return Engine.AUTO
+    try:
+        return Engine(value)
+    except ValueError:
+        raise RvzError(f"{ENGINE_VARIABLE}={value!r}: expected one of auto, compiled, plain") from None
+
+
 def simulate(
+    exp: Experiment, choice: ControllerChoice, tlog: TlogWriter | None = None,
+    progress: ProgressCallback | None = None, *, engine: Engine = Engine.AUTO,
+) -> RunResult:
+    """Run one experiment to landing, collision, divergence or the time limit.
+
+    `engine` picks the loop: the compiled kernel (rvzcli.compiled, the default when numba works) or
+    the plain Python loop below, which is the reference; both give the same packets and metrics.
+    `auto` falls back to the plain loop, with a warning, when the kernel cannot be used.
+    """
+    engine = resolve_engine(engine)
+    if engine is not Engine.PLAIN:
+        from rvzcli.compiled.engine import simulate_compiled  # imports numba only when it is wanted
+
+        result = simulate_compiled(exp, choice, tlog, progress, required=engine is Engine.COMPILED)
+        if result is not None:
+            return result
+    return simulate_plain(exp, choice, tlog, progress)
+
+
+def simulate_plain(
     exp: Experiment, choice: ControllerChoice, tlog: TlogWriter | None = None,
     progress: ProgressCallback | None = None,
 ) -> RunResult:
-    """Run one experiment to landing, collision, divergence or the time limit."""
+    """The reference loop: every participant a Python object, every packet made by pymavlink."""
     parts = build_participants(exp, choice)
     link = Link(exp.sim.epoch_unix_s * 1_000_000, tlog)
     vehicle_links = (parts.uav_link, parts.ugv_link)
@@ -186,12 +232,27 @@ def simulate(
         if ended:
             break
 
-    pa, pg = uav.position_m, ugv.position_m
     descent_start = next((c.controller.descent_started_s for c in parts.controllers
                           if c.controller.descent_started_s is not None), None)
+    return finish_run(
+        exp, choice, termination, t, landing_time, descent_start, collision, acc, uav.position_m,
+        ugv.position_m, rows, link.packets,
+        parts.uav_link.setpoints_accepted + parts.ugv_link.setpoints_accepted,
+        sum(parts.uav_link.setpoints_rejected.values()) + sum(parts.ugv_link.setpoints_rejected.values()),
+    )
+
+
+def finish_run(
+    exp: Experiment, choice: ControllerChoice, termination: Termination, end_time_s: float,
+    landing_time: float | None, descent_start: float | None, collision: str | None,
+    acc: MetricsAccumulator, pa: Vec3, pg: Vec3, rows: Sequence[tuple[float, ...]], packets: int,
+    accepted: int, rejected: int,
+) -> RunResult:
+    """The RunResult of a finished loop (either engine), from its accumulators and final positions."""
+    rx, ry, _ = exp.rendezvous.point_m
     finite = termination is not Termination.DIVERGED
     metrics = RunMetrics(
-        termination=termination, end_time_s=t, landing_time_s=landing_time,
+        termination=termination, end_time_s=end_time_s, landing_time_s=landing_time,
         descent_start_s=descent_start,
         effort_ugv_controller=acc.effort_ugv_controller, effort_ugv_total=acc.effort_ugv_total,
         effort_uav_controller=acc.effort_uav_controller, effort_uav_total=acc.effort_uav_total,
@@ -204,11 +265,7 @@ def simulate(
         min_clearance_ugv_m=tuple(acc.min_clearance_ugv),
         collision=collision,
     )
-    return RunResult(
-        exp, choice, metrics, rows, link.packets,
-        parts.uav_link.setpoints_accepted + parts.ugv_link.setpoints_accepted,
-        sum(parts.uav_link.setpoints_rejected.values()) + sum(parts.ugv_link.setpoints_rejected.values()),
-    )
+    return RunResult(exp, choice, metrics, rows, packets, accepted, rejected)
 
 
 def _row(t: float, pa: Vec3, pg: Vec3, heading: float, rx: float, ry: float,
@@ -222,4 +279,5 @@ def _row(t: float, pa: Vec3, pg: Vec3, heading: float, rx: float, ry: float,
     )
 
 
-__all__ = ["TIMESERIES_COLUMNS", "ControllerChoice", "RunResult", "SetpointKind", "simulate"]
+__all__ = ["TIMESERIES_COLUMNS", "ControllerChoice", "Engine", "RunResult", "SetpointKind", "simulate",
+           "simulate_plain"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from rvzcli.cli import run_commands
+from rvzcli.cli import bench_commands, run_commands
 
 app = typer.Typer(
     name="rvz",
@@ -15,5 +15,6 @@ app = typer.Typer(
     add_completion=False,
 )
 run_commands.register(app)
+bench_commands.register(app)
 
 __all__ = ["app"]

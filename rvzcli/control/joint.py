@@ -8,6 +8,7 @@ K_r (x_r - x_g) to the UGV input (eq. 14) and u_oa to both (eq. 15).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -27,6 +28,12 @@ def lqr_gain(q_diag: Sequence[float], r_diag: Sequence[float]) -> Gain2x2:
 
     Q weights [e, xdot_a] [1/m^2, s^2/m^2]; R weights [v_g, v_a] [s^2/m^2, s^4/m^2].
     """
+    return _lqr_gain(tuple(map(float, q_diag)), tuple(map(float, r_diag)))
+
+
+@functools.lru_cache(maxsize=256)
+def _lqr_gain(q_diag: tuple[float, ...], r_diag: tuple[float, ...]) -> Gain2x2:
+    # Cached: the Riccati solution costs tens of milliseconds, as much as a whole compiled run.
     q, r = np.diag(np.asarray(q_diag, float)), np.diag(np.asarray(r_diag, float))
     p = scipy.linalg.solve_continuous_are(JOINT_A, JOINT_B, q, r)
     k = np.linalg.solve(r, JOINT_B.T @ p)

@@ -27,6 +27,11 @@ class TlogWriter:
         self._file.write(_STAMP.pack(timestamp_us) + packet)
         self.records += 1
 
+    def write_records(self, records: bytes, count: int) -> None:
+        """Append `count` records already laid out as above (stamp, packet), as one write."""
+        self._file.write(records)
+        self.records += count
+
     def flush(self) -> None:
         self._file.flush()
 
