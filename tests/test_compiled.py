@@ -101,8 +101,8 @@ def test_kernel_packets_are_byte_identical_to_pymavlink():
         vel, acc = np.array(_values(rng, 3)), np.array(_values(rng, 3))
         target, tcomp, frame, mask = rng.randrange(256), rng.randrange(256), rng.randrange(256), \
             rng.choice([3135, 3527, rng.randrange(2**16)])
-        n = K.encode_set_position_target(pkt, sysid, compid, ms, target, tcomp, frame, mask, vel, acc, CRC[84],
-                                         f32, u32)
+        n = K.encode_set_position_target(pkt, sysid, compid, ms, target, tcomp, frame, mask, *vel, *acc,
+                                         CRC[84], f32, u32)
         expected = mav.set_position_target_local_ned_encode(ms, target, tcomp, frame, mask, 0.0, 0.0, 0.0,
                                                             *vel, *acc, 0.0, 0.0).pack(mav)
         assert bytes(pkt[:n]) == expected

@@ -81,10 +81,10 @@ PAYLOAD_AT = 320  # where run_ticks' packet scratch keeps a decoded payload
 
 
 def scratch() -> tuple[np.ndarray, ...]:
-    """The scratch arrays run_ticks takes after `tbuf`: pkt, f32, u32, targets, vectors."""
+    """The scratch arrays run_ticks takes after `tbuf`: pkt, f32, u32, targets, CMD."""
     f32 = np.zeros(1, np.float32)
     return (np.zeros(PAYLOAD_AT + 64, np.uint8), f32, f32.view(np.uint32), np.zeros(2, np.int64),
-            np.zeros((6, 3)))
+            np.zeros((2, 6)))
 
 TAU = 2.0 * math.pi
 
@@ -229,18 +229,23 @@ def encode_six_floats(pkt: np.ndarray, msgid: int, sysid: int, compid: int, ms: 
     return finish_packet(pkt, LEN_LOCAL_POSITION_NED, sysid, compid, msgid, crc_extra)
 
 
-@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, F8, F8, i8, F4, U4), cache=True)
+@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, f8, f8, f8, f8, f8, f8, i8, F4, U4), cache=True)
 def encode_set_position_target(pkt: np.ndarray, sysid: int, compid: int, ms: int, target_system: int,
-                               target_component: int, frame: int, type_mask: int, vel: np.ndarray,
-                               acc: np.ndarray, crc_extra: int, f32: np.ndarray, u32: np.ndarray) -> int:
+                               target_component: int, frame: int, type_mask: int, vx: float, vy: float,
+                               vz: float, afx: float, afy: float, afz: float, crc_extra: int, f32: np.ndarray,
+                               u32: np.ndarray) -> int:
     """SET_POSITION_TARGET_LOCAL_NED (id 84), payload '<IfffffffffffHBBB'; position, yaw and yaw rate
     zero (the type masks rvz uses ignore them)."""
     p = HEADER_LEN
     put_u32(pkt, p, ms)
     for i in range(3):
         put_f32(pkt, p + 4 + 4 * i, 0.0, f32, u32)
-        put_f32(pkt, p + 16 + 4 * i, vel[i], f32, u32)
-        put_f32(pkt, p + 28 + 4 * i, acc[i], f32, u32)
+    put_f32(pkt, p + 16, vx, f32, u32)
+    put_f32(pkt, p + 20, vy, f32, u32)
+    put_f32(pkt, p + 24, vz, f32, u32)
+    put_f32(pkt, p + 28, afx, f32, u32)
+    put_f32(pkt, p + 32, afy, f32, u32)
+    put_f32(pkt, p + 36, afz, f32, u32)
     put_f32(pkt, p + 40, 0.0, f32, u32)
     put_f32(pkt, p + 44, 0.0, f32, u32)
     pkt[p + 48] = type_mask & 0xFF
@@ -354,10 +359,10 @@ def rk4_ugv(s: np.ndarray, dt: float, P: np.ndarray, sp: np.ndarray) -> None:
 
 # ============================================================================ controllers
 
-@njit(void(f8, f8, f8, F8_2, F8, b1, F8), cache=True)
-def virtual_force(x: float, y: float, z: float, OBS: np.ndarray, P: np.ndarray, paper_clearance: bool,
-                  out: np.ndarray) -> None:
-    """avoidance.virtual_force (eq. 11-12) at (x, y, z), into out[0:3]."""
+@njit(nt.UniTuple(f8, 3)(f8, f8, f8, F8_2, F8, b1), cache=True)
+def virtual_force(x: float, y: float, z: float, OBS: np.ndarray, P: np.ndarray,
+                  paper_clearance: bool) -> tuple[float, float, float]:
+    """avoidance.virtual_force (eq. 11-12) at (x, y, z)."""
     fx = fy = fz = 0.0
     q = P[P_Q]
     for i in range(OBS.shape[0]):
@@ -373,61 +378,66 @@ def virtual_force(x: float, y: float, z: float, OBS: np.ndarray, P: np.ndarray, 
         fx += gain * (x - ox)
         fy += gain * (y - oy)
         fz += gain * (z - oz)
-    out[0] = fx
-    out[1] = fy
-    out[2] = fz
+    return fx, fy, fz
 
 
-@njit(void(f8, f8, f8, f8, F8_2, F8, b1, F8, F8), cache=True)
+@njit(void(f8, f8, f8, f8, F8_2, F8, b1, F8_2, i8), cache=True)
 def ugv_command(x: float, y: float, fbx: float, fby: float, OBS: np.ndarray, P: np.ndarray, paper: bool,
-                fb: np.ndarray, oa: np.ndarray) -> None:
-    """control.base.UgvChannel.command: feedback plus the planar virtual force (UGV at z = 0)."""
-    virtual_force(x, y, 0.0, OBS, P, paper, oa)
-    oa[2] = 0.0
-    fb[0] = fbx
-    fb[1] = fby
-    fb[2] = 0.0
+                CMD: np.ndarray, c: int) -> None:
+    """control.base.UgvChannel.command: feedback plus the planar virtual force (UGV at z = 0), into
+    command slot c: CMD[c] = feedback x y z, avoidance x y z."""
+    fx, fy, _ = virtual_force(x, y, 0.0, OBS, P, paper)
+    CMD[c, 0] = fbx
+    CMD[c, 1] = fby
+    CMD[c, 2] = 0.0
+    CMD[c, 3] = fx
+    CMD[c, 4] = fy
+    CMD[c, 5] = 0.0
 
 
-@njit(void(f8, F8, F8, f8, f8, F8_2, F8, b1, F8, I8, F8, F8), cache=True)
-def uav_command(t: float, own: np.ndarray, ugv: np.ndarray, fbx: float, fby: float, OBS: np.ndarray,
-                P: np.ndarray, paper: bool, S: np.ndarray, IS: np.ndarray, fb: np.ndarray,
-                oa: np.ndarray) -> None:
-    """control.base.UavChannel.command, with control.descent.Descent.vertical_acceleration."""
-    separation = math.hypot(own[0] - ugv[0], own[1] - ugv[1])
-    z, zdot = own[2], own[5]
+@njit(void(f8, F8_3, i8, f8, f8, F8_2, F8, b1, F8, I8, F8_2, i8), cache=True)
+def uav_command(t: float, KN: np.ndarray, ci: int, fbx: float, fby: float, OBS: np.ndarray, P: np.ndarray,
+                paper: bool, S: np.ndarray, IS: np.ndarray, CMD: np.ndarray, c: int) -> None:
+    """control.base.UavChannel.command, with control.descent.Descent.vertical_acceleration, from
+    what controller ci knows (KN[ci, 0] the UAV, KN[ci, 1] the UGV), into command slot c."""
+    ax, ay, az, zdot = KN[ci, 0, 0], KN[ci, 0, 1], KN[ci, 0, 2], KN[ci, 0, 5]
+    separation = math.hypot(ax - KN[ci, 1, 0], ay - KN[ci, 1, 1])
     if IS[IS_CRUISE_SET] == 0:
-        S[S_CRUISE] = z
+        S[S_CRUISE] = az
         IS[IS_CRUISE_SET] = 1
     if IS[IS_STARTED] == 0 and separation < P[P_TRIGGER]:
         S[S_STARTED_S] = t
         IS[IS_STARTED] = 1
     target = P[P_DLAND] if IS[IS_STARTED] != 0 else S[S_CRUISE]
-    vertical = P[P_DKP] * (target - z) - P[P_DKD] * zdot
-    virtual_force(own[0], own[1], own[2], OBS, P, paper, oa)
-    fb[0] = fbx
-    fb[1] = fby
-    fb[2] = vertical
+    vertical = P[P_DKP] * (target - az) - P[P_DKD] * zdot
+    fx, fy, fz = virtual_force(ax, ay, az, OBS, P, paper)
+    CMD[c, 0] = fbx
+    CMD[c, 1] = fby
+    CMD[c, 2] = vertical
+    CMD[c, 3] = fx
+    CMD[c, 4] = fy
+    CMD[c, 5] = fz
 
 
-@njit(i8(i8, f8, F8_2, I8, F8_2, F8, I8, F8, I8, I8, F8_2, F8_2), cache=True)
-def controller_update(kind: int, t: float, known: np.ndarray, known_flag: np.ndarray, OBS: np.ndarray,
+@njit(i8(i8, i8, f8, F8_3, I8_2, F8_2, F8, I8, F8, I8, I8, F8_2), cache=True)
+def controller_update(kind: int, ci: int, t: float, KN: np.ndarray, KF: np.ndarray, OBS: np.ndarray,
                       P: np.ndarray, IP: np.ndarray, S: np.ndarray, IS: np.ndarray, targets: np.ndarray,
-                      fbs: np.ndarray, oas: np.ndarray) -> int:
-    """Controller.update of the joint controller (eq. 13-15) or one consensus controller (eq. 16-18):
-    commands (target system, feedback, avoidance) into targets/fbs/oas; returns how many (none while
-    it lacks telemetry). known[0] is the UAV's decoded report, known[1] the UGV's: x y z vx vy vz."""
-    if known_flag[0] == 0 or known_flag[1] == 0:
+                      CMD: np.ndarray) -> int:
+    """Controller.update of the joint controller (eq. 13-15) or one consensus controller (eq. 16-18),
+    endpoint ci: its commands' target systems into targets, their parts into CMD; returns how many
+    (none while it lacks telemetry). KN[ci, 0] is its decoded report of the UAV, KN[ci, 1] of the
+    UGV: x y z vx vy vz."""
+    if KF[ci, 0] == 0 or KF[ci, 1] == 0:
         return 0
-    uav, ugv = known[0], known[1]
     paper = IP[I_CLEARANCE_PAPER] != 0
+    gx, gy = KN[ci, 1, 0], KN[ci, 1, 1]
     if kind == CTRL_JOINT:
         vg0 = vg1 = va0 = va1 = 0.0
         for axis in range(2):
-            e = uav[axis] - ugv[axis]
-            xdot_a = uav[3 + axis]
+            e = KN[ci, 0, axis] - KN[ci, 1, axis]
+            xdot_a = KN[ci, 0, 3 + axis]
             r_axis = P[P_RX] if axis == 0 else P[P_RY]
-            rendezvous_pull = P[P_KR] * (r_axis - ugv[axis])
+            rendezvous_pull = P[P_KR] * (r_axis - KN[ci, 1, axis])
             v_g = -(P[P_K11] * e + P[P_K12] * xdot_a) + rendezvous_pull
             v_a = -(P[P_K21] * e + P[P_K22] * xdot_a)
             if axis == 0:
@@ -435,22 +445,23 @@ def controller_update(kind: int, t: float, known: np.ndarray, known_flag: np.nda
             else:
                 vg1, va1 = v_g, v_a
         targets[0] = IP[I_UGV_ID]
-        ugv_command(ugv[0], ugv[1], vg0, vg1, OBS, P, paper, fbs[0], oas[0])
+        ugv_command(gx, gy, vg0, vg1, OBS, P, paper, CMD, 0)
         targets[1] = IP[I_UAV_ID]
-        uav_command(t, uav, ugv, va0, va1, OBS, P, paper, S, IS, fbs[1], oas[1])
+        uav_command(t, KN, ci, va0, va1, OBS, P, paper, S, IS, CMD, 1)
         return 2
+    ax, ay = KN[ci, 0, 0], KN[ci, 0, 1]
     if kind == CTRL_CONSENSUS_UGV:
         k1, k2 = P[P_K1], P[P_K2]
-        u0 = k1 * (uav[0] - ugv[0]) + k2 * (P[P_RX] - ugv[0])
-        u1 = k1 * (uav[1] - ugv[1]) + k2 * (P[P_RY] - ugv[1])
+        u0 = k1 * (ax - gx) + k2 * (P[P_RX] - gx)
+        u1 = k1 * (ay - gy) + k2 * (P[P_RY] - gy)
         targets[0] = IP[I_UGV_ID]
-        ugv_command(ugv[0], ugv[1], u0, u1, OBS, P, paper, fbs[0], oas[0])
+        ugv_command(gx, gy, u0, u1, OBS, P, paper, CMD, 0)
         return 1
     k3, k4 = P[P_K3], P[P_K4]
-    u0 = k3 * (ugv[0] - uav[0]) - k4 * uav[3]
-    u1 = k3 * (ugv[1] - uav[1]) - k4 * uav[4]
+    u0 = k3 * (gx - ax) - k4 * KN[ci, 0, 3]
+    u1 = k3 * (gy - ay) - k4 * KN[ci, 0, 4]
     targets[0] = IP[I_UAV_ID]
-    uav_command(t, uav, ugv, u0, u1, OBS, P, paper, S, IS, fbs[0], oas[0])
+    uav_command(t, KN, ci, u0, u1, OBS, P, paper, S, IS, CMD, 0)
     return 1
 
 
@@ -488,13 +499,12 @@ def deliver_local_position(pkt: np.ndarray, n: int, IP: np.ndarray, IS: np.ndarr
     x, y, z = get_f32(payload, 4, f32, u32), get_f32(payload, 8, f32, u32), get_f32(payload, 12, f32, u32)
     vx, vy, vz = get_f32(payload, 16, f32, u32), get_f32(payload, 20, f32, u32), get_f32(payload, 24, f32, u32)
     for ci in range(KN.shape[0]):
-        k = KN[ci, vi]
-        k[0] = y
-        k[1] = x
-        k[2] = -z
-        k[3] = vy
-        k[4] = vx
-        k[5] = -vz
+        KN[ci, vi, 0] = y
+        KN[ci, vi, 1] = x
+        KN[ci, vi, 2] = -z
+        KN[ci, vi, 3] = vy
+        KN[ci, vi, 4] = vx
+        KN[ci, vi, 5] = -vz
         KF[ci, vi] = 1
 
 
@@ -568,17 +578,15 @@ def vehicle_report(vi: int, t: float, heartbeat: bool, stamp: int, IP: np.ndarra
     log_packet(pkt, n, stamp, IP, IS, tbuf)  # nobody reads ATTITUDE: logged, not decoded
 
 
-@njit(void(i8, f8, b1, i8, F8_2, F8, I8, I8_2, F8, I8, F8_3, I8_2, U8, U8, U8, F4, U4, I8, F8_2, F8_2, F8,
-           F8), cache=True)
+@njit(void(i8, f8, b1, i8, F8_2, F8, I8, I8_2, F8, I8, F8_3, I8_2, U8, U8, U8, F4, U4, I8, F8_2), cache=True)
 def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndarray, P: np.ndarray,
                     IP: np.ndarray, CT: np.ndarray, S: np.ndarray, IS: np.ndarray, KN: np.ndarray,
                     KF: np.ndarray, pkt: np.ndarray, tbuf: np.ndarray, payload: np.ndarray, f32: np.ndarray,
-                    u32: np.ndarray, targets: np.ndarray, fbs: np.ndarray, oas: np.ndarray,
-                    ned: np.ndarray, zero3: np.ndarray) -> None:
+                    u32: np.ndarray, targets: np.ndarray, CMD: np.ndarray) -> None:
     """One controller endpoint's turn in the tick: update, HEARTBEAT (when due) and
     ControllerEndpoint.command_packets on the link, then the loop's `held` commands."""
     kind, sysid = CT[ci, 0], CT[ci, 1]
-    count = controller_update(kind, t, KN[ci], KF[ci], OBS, P, IP, S, IS, targets, fbs, oas)
+    count = controller_update(kind, ci, t, KN, KF, OBS, P, IP, S, IS, targets, CMD)
     comp = IP[I_CTRL_COMP]
     if heartbeat:
         n = encode_heartbeat(pkt, sysid, comp, IP[I_CTRL_MAVTYPE], IP[I_CTRL_AUTOPILOT], 0, 0,
@@ -586,16 +594,17 @@ def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndar
         log_packet(pkt, n, stamp, IP, IS, tbuf)
     ms = round_half_even(t * 1000.0) & 0xFFFFFFFF
     for c in range(count):
-        fb, oa = fbs[c], oas[c]
-        t0, t1, t2 = fb[0] + oa[0], fb[1] + oa[1], fb[2] + oa[2]  # Command.total
-        ned[0] = t1
-        ned[1] = t0
-        ned[2] = -t2
-        accel = targets[c] == IP[I_UAV_ID]
-        mask = IP[I_MASK_ACCEL] if accel else IP[I_MASK_VEL]
-        n = encode_set_position_target(pkt, sysid, comp, ms, targets[c], IP[I_VEH_COMP], IP[I_FRAME], mask,
-                                       zero3 if accel else ned, ned if accel else zero3, IP[I_CRC_SPT],
-                                       f32, u32)
+        # Command.total, then frames.enu_to_ned: N = y, E = x, D = -z
+        t0, t1, t2 = CMD[c, 0] + CMD[c, 3], CMD[c, 1] + CMD[c, 4], CMD[c, 2] + CMD[c, 5]
+        north, east, down = t1, t0, -t2
+        if targets[c] == IP[I_UAV_ID]:  # acceleration setpoint
+            n = encode_set_position_target(pkt, sysid, comp, ms, targets[c], IP[I_VEH_COMP], IP[I_FRAME],
+                                           IP[I_MASK_ACCEL], 0.0, 0.0, 0.0, north, east, down, IP[I_CRC_SPT],
+                                           f32, u32)
+        else:  # velocity setpoint
+            n = encode_set_position_target(pkt, sysid, comp, ms, targets[c], IP[I_VEH_COMP], IP[I_FRAME],
+                                           IP[I_MASK_VEL], north, east, down, 0.0, 0.0, 0.0, IP[I_CRC_SPT],
+                                           f32, u32)
         log_packet(pkt, n, stamp, IP, IS, tbuf)
         deliver_set_position_target(pkt, n, IP, IS, CT, S, payload, f32, u32)
     for c in range(count):
@@ -604,8 +613,8 @@ def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndar
         else:
             base_fb, base_oa, flag = S_HELD_UAV_FB, S_HELD_UAV_OA, IS_HELD_UAV
         for i in range(3):
-            S[base_fb + i] = fbs[c, i]
-            S[base_oa + i] = oas[c, i]
+            S[base_fb + i] = CMD[c, i]
+            S[base_oa + i] = CMD[c, 3 + i]
         IS[flag] = 1
 
 
@@ -639,14 +648,13 @@ def check_clearance(S: np.ndarray, OBS: np.ndarray, MINC: np.ndarray) -> int:
 def run_ticks(k_start: int, k_end: int, P: np.ndarray, IP: np.ndarray, OBS: np.ndarray, CT: np.ndarray,
               S: np.ndarray, IS: np.ndarray, KN: np.ndarray, KF: np.ndarray, MINC: np.ndarray,
               rows: np.ndarray, tbuf: np.ndarray, pkt: np.ndarray, f32: np.ndarray, u32: np.ndarray,
-              targets: np.ndarray, vectors: np.ndarray) -> int:
+              targets: np.ndarray, CMD: np.ndarray) -> int:
     """Ticks k_start..k_end-1 of rvzcli.sim.simulate_plain; stops early when the run ends (IS[IS_TERM]).
     rows[k] gets tick k's timeseries row; tlog records are appended to tbuf from IS[IS_TLOG_BYTES].
     Returns the next tick to run. Scratch (see `scratch()`): pkt (a packet, then a payload from
-    PAYLOAD_AT), f32 and its uint32 view u32, targets and vectors (the commands' feedback in rows
-    0-1, avoidance in rows 2-3, a NED vector in row 4, zeros in row 5)."""
+    PAYLOAD_AT), f32 and its uint32 view u32, targets and CMD (a controller's commands: their target
+    systems, and per command its feedback x y z and avoidance x y z)."""
     payload = pkt[PAYLOAD_AT:]
-    fbs, oas, ned, zero3 = vectors[0:2], vectors[2:4], vectors[4], vectors[5]
     uav = S[S_UAV:S_UAV + 12]
     ugv = S[S_UGV:S_UGV + 3]
     uav_sp = S[S_UAV_SP:S_UAV_SP + 3]
@@ -662,7 +670,7 @@ def run_ticks(k_start: int, k_end: int, P: np.ndarray, IP: np.ndarray, OBS: np.n
             vehicle_report(vi, t, heartbeat, stamp, IP, S, IS, KN, KF, pkt, tbuf, payload, f32, u32)
         for ci in range(CT.shape[0]):
             controller_turn(ci, t, heartbeat, stamp, OBS, P, IP, CT, S, IS, KN, KF, pkt, tbuf, payload,
-                            f32, u32, targets, fbs, oas, ned, zero3)
+                            f32, u32, targets, CMD)
         # the timeseries row (sim._row)
         ax, ay, az, gx, gy = uav[0], uav[2], uav[4], ugv[0], ugv[1]
         row = rows[k]
@@ -752,23 +760,22 @@ def time_controllers(n: int, P: np.ndarray, IP: np.ndarray, OBS: np.ndarray, CT:
                      IS: np.ndarray, KN: np.ndarray, KF: np.ndarray) -> float:
     """n link ticks of every controller's update (with avoidance and descent), without packets."""
     s, i_s = S.copy(), IS.copy()
-    targets, fbs, oas = np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3))
+    targets, cmd = np.zeros(2, np.int64), np.zeros((2, 6))
     acc = 0.0
     for k in range(n):
         for ci in range(CT.shape[0]):
-            controller_update(CT[ci, 0], k * P[P_TICK], KN[ci], KF[ci], OBS, P, IP, s, i_s, targets, fbs, oas)
-            acc += fbs[0, 0]
+            controller_update(CT[ci, 0], ci, k * P[P_TICK], KN, KF, OBS, P, IP, s, i_s, targets, cmd)
+            acc += cmd[0, 0]
     return acc
 
 
 @njit(cache=True)
 def time_avoidance(n: int, P: np.ndarray, IP: np.ndarray, OBS: np.ndarray, KN: np.ndarray) -> float:
     """n evaluations of the virtual force at the UAV's last known position."""
-    out = np.zeros(3)
     acc = 0.0
     for _ in range(n):
-        virtual_force(KN[0, 0, 0], KN[0, 0, 1], KN[0, 0, 2], OBS, P, IP[I_CLEARANCE_PAPER] != 0, out)
-        acc += out[0]
+        fx, _, _ = virtual_force(KN[0, 0, 0], KN[0, 0, 1], KN[0, 0, 2], OBS, P, IP[I_CLEARANCE_PAPER] != 0)
+        acc += fx
     return acc
 
 
