@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import typer
 
-from rvzcli.cli import design_commands, live_commands, run_commands, sweep_commands, telemetry_commands
+from rvzcli.cli import (
+    bench_commands,
+    design_commands,
+    live_commands,
+    run_commands,
+    sweep_commands,
+    telemetry_commands,
+)
 
 app = typer.Typer(
     name="rvz",
@@ -19,5 +26,6 @@ live_commands.register(app)
 telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
+bench_commands.register(app)
 
 __all__ = ["app"]
