@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -22,6 +23,14 @@ EXIT_INTERRUPTED = 130
 def fail(message: str, code: int = EXIT_USER_ERROR) -> typer.Exit:
     err_console.print(f"[bold red]error:[/] {escape(message)}", soft_wrap=True)
     return typer.Exit(code)
+
+
+def _one_line_warning(message: Warning | str, category: type[Warning], *_args: object, **_kwargs: object) -> None:
+    """Warnings reach the user as one line on stderr, without Python's file:line prefix."""
+    err_console.print(f"[yellow]warning:[/] {escape(str(message))}", soft_wrap=True)
+
+
+warnings.showwarning = _one_line_warning  # type: ignore[assignment]
 
 
 @contextmanager
