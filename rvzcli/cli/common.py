@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -15,6 +16,11 @@ from rvzcli.errors import RvzError
 
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)
+
+# Options several commands share, spelt and explained once.
+QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+ForceOption = Annotated[bool, typer.Option(
+    "--force", help="Allow --out to replace a directory that already holds a run or results.")]
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from rvzcli.cli.common import console, err_console, progress_bar, user_errors
+from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
 from rvzcli.cli.run_commands import resolve_experiment
 from rvzcli.errors import RvzError
 from rvzcli.experiment import Experiment
@@ -126,9 +126,8 @@ def serve_command(
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="Run directory. Default: a new telemetry_logs/<experiment>-external[-N].",
         show_default=False)] = None,
-    force: Annotated[bool, typer.Option(
-        "--force", help="Allow --out to replace a directory that already holds a run.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Run the plants and obey setpoints from an external controller over UDP; writes the usual run directory."""
     with user_errors():

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from rvzcli.cli.common import console, err_console, progress_bar, user_errors
+from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
 from rvzcli.compare import run_comparison
 from rvzcli.design.stability import run_warning
 from rvzcli.errors import RvzError
@@ -59,9 +59,8 @@ def simulate_command(
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="Run directory. Default: a new telemetry_logs/<experiment>-<controller>[-N].",
         show_default=False)] = None,
-    force: Annotated[bool, typer.Option(
-        "--force", help="Allow --out to replace a directory that already holds a run.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
     link: Annotated[str | None, typer.Option(
         "--link", "-l", help="Also stream the run live over UDP, paced in real time: udpout:HOST:PORT sends to "
         "a ground station listening there (mavproxy.py --master=udpin:127.0.0.1:14550), udpin:HOST:PORT "
@@ -103,9 +102,8 @@ def compare_command(
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="Directory for compare.csv and the runs. Default: a new "
         "telemetry_logs/compare[-N].", show_default=False)] = None,
-    force: Annotated[bool, typer.Option(
-        "--force", help="Allow --out to replace a directory that already holds results.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    force: ForceOption = False,
+    quiet: QuietOption = False,
     plots: Annotated[bool, typer.Option(
         "--plots", help="Also draw the figures (PNG): each run's in its plots/, and both controllers of "
         "a scenario in the same figures in plots/ of the output directory.")] = False,

@@ -21,7 +21,7 @@ from rich.progress import (
 )
 from rich.text import Text
 
-from rvzcli.cli.common import EXIT_INTERRUPTED, console, err_console, fail, user_errors
+from rvzcli.cli.common import EXIT_INTERRUPTED, ForceOption, QuietOption, console, err_console, fail, user_errors
 from rvzcli.experiment import load_experiment
 from rvzcli.runs import DEFAULT_ROOT, fresh_directory
 from rvzcli.scenarios import scenario_path
@@ -129,14 +129,13 @@ def sweep_command(
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="Sweep directory. Default: a new telemetry_logs/sweep-<experiment>[-N].",
         show_default=False)] = None,
-    force: Annotated[bool, typer.Option("--force", help="Allow --out to replace an existing directory.")]
-        = False,
+    force: ForceOption = False,
     keep_tlogs: Annotated[bool, typer.Option(
         "--keep-tlogs", help="Keep every run's directory (run.tlog, metrics.csv, ...) under runs/.")] = False,
     resume: Annotated[Path | None, typer.Option(
         "--resume", help="Finish an interrupted sweep in this directory (its plan is kept in sweep.json).",
         show_default=False)] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Run an experiment over a grid or random sample of key values; one row per run in sweep.csv."""
     with user_errors():
@@ -219,12 +218,11 @@ def tradeoff_command(
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="Directory. Default: a new telemetry_logs/tradeoff-<experiment>[-N].",
         show_default=False)] = None,
-    force: Annotated[bool, typer.Option("--force", help="Allow --out to replace an existing directory.")]
-        = False,
+    force: ForceOption = False,
     resume: Annotated[Path | None, typer.Option(
         "--resume", help="Finish an interrupted trade-off (or re-analyse a finished one, or any sweep) "
         "in this directory.", show_default=False)] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: QuietOption = False,
 ) -> None:
     """Landing time against effort across consensus pole placements and joint LQR weights: the
     Pareto front, with the file's gains placed on it (tradeoff.png, tradeoff.csv)."""
