@@ -18,7 +18,8 @@ from conftest import scenario, shortened
 from rvzcli.compiled import engine
 from rvzcli.compiled.engine import CompiledEngineWarning, MemoryTlog
 from rvzcli.errors import RvzError
-from rvzcli.link import endpoints
+from rvzcli.link import endpoints, frames
+from rvzcli.signals import Telemetry
 from rvzcli.sim import ControllerChoice, Engine, simulate
 
 K = engine._kernel()  # the tests of this file need numba; the fallback tests below simulate its absence
@@ -106,6 +107,60 @@ def test_kernel_packets_are_byte_identical_to_pymavlink():
         expected = mav.set_position_target_local_ned_encode(ms, target, tcomp, frame, mask, 0.0, 0.0, 0.0,
                                                             *vel, *acc, 0.0, 0.0).pack(mav)
         assert bytes(pkt[:n]) == expected
+
+
+def test_kernel_global_position_int_and_statustext_are_byte_identical_to_pymavlink():
+    rng = random.Random(9)
+    pkt, _, _ = _scratch()
+    gpi, text_crc = mavlink2.MAVLink_global_position_int_message.crc_extra, \
+        mavlink2.MAVLink_statustext_message.crc_extra
+    for _ in range(1000):
+        sysid, compid, ms = rng.randrange(256), rng.randrange(256), rng.randrange(2**32)
+        mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        ints = [rng.choice([0, -1, rng.randrange(-2**31, 2**31)]) for _ in range(4)]
+        ints += [rng.choice([0, -1, -32768, 32767, rng.randrange(-2**15, 2**15)]) for _ in range(3)]
+        ints.append(rng.choice([0, 35999, rng.randrange(36000)]))
+        n = K.encode_global_position_int(pkt, sysid, compid, ms, *ints, gpi)
+        assert bytes(pkt[:n]) == mav.global_position_int_encode(ms, *ints).pack(mav)
+        text = bytes(rng.randrange(32, 127) for _ in range(rng.randrange(1, 51)))
+        severity = rng.randrange(8)
+        n = K.encode_statustext(pkt, sysid, compid, severity, np.frombuffer(text, np.uint8).astype(np.int64),
+                                len(text), text_crc)
+        assert bytes(pkt[:n]) == mav.statustext_encode(severity, text).pack(mav)
+
+
+def _home_parameters(home: frames.Geodetic) -> np.ndarray:
+    P = np.zeros(K.P_SIZE)
+    (x0, y0, z0), east, north, up = frames._tangent_plane(home)
+    P[K.P_HOME_ECEF:K.P_HOME_ECEF + 3] = x0, y0, z0
+    P[K.P_HOME_E:K.P_HOME_E + 3], P[K.P_HOME_N:K.P_HOME_N + 3], P[K.P_HOME_U:K.P_HOME_U + 3] = east, north, up
+    P[K.P_HOME_ALT], P[K.P_TWO] = home.altitude_m, 2.0
+    return P
+
+
+def test_kernel_geodetic_conversion_and_global_position_int_fields_equal_the_plain_paths():
+    """Bit for bit: CPython's hypot and s ** 2 (libm pow, which differs from s * s about once in a
+    thousand) are the kernel's too, so the integers of GLOBAL_POSITION_INT come out the same."""
+    rng = random.Random(10)
+    for x, y in [(rng.uniform(-7e6, 7e6), rng.uniform(-7e6, 7e6)) for _ in range(20000)] + \
+            [(3.0, 4.0), (0.0, 0.0), (-0.0, 5e-3), (1e-300, 1.0)]:
+        assert K.python_hypot(x, y) == math.hypot(x, y), (x, y)
+    for _ in range(10):
+        home = frames.Geodetic(rng.uniform(-80.0, 80.0), rng.uniform(-180.0, 180.0), rng.uniform(-50.0, 3000.0))
+        P = _home_parameters(home)
+        for _ in range(2000):
+            point = (rng.uniform(-200.0, 200.0), rng.uniform(-200.0, 200.0), rng.uniform(-1.0, 40.0))
+            g = frames.enu_to_geodetic(point, home)
+            assert K.enu_to_geodetic(*point, P) == (g.latitude_deg, g.longitude_deg, g.altitude_m), point
+            velocity, yaw = (rng.uniform(-400.0, 400.0), rng.uniform(-9.0, 9.0), rng.uniform(-3.0, 3.0)), \
+                rng.choice([-math.pi, math.pi, 0.0, -1e-9, rng.uniform(-math.pi, math.pi)])
+            telemetry = Telemetry(0.0, point, velocity)
+            lat, lon, alt = K.enu_to_geodetic(*point, P)
+            mine = (K.round_half_even(lat * 1e7), K.round_half_even(lon * 1e7), K.round_half_even(alt * 1000.0),
+                    K.round_half_even((alt - home.altitude_m) * 1000.0), K.int16_clamped(velocity[1] * 100.0),
+                    K.int16_clamped(velocity[0] * 100.0), K.int16_clamped(-velocity[2] * 100.0),
+                    K.heading_cdeg(yaw))
+            assert mine == endpoints.global_position_int_fields(telemetry, yaw, home)
 
 
 def test_kernel_decoding_checks_the_crc_and_reads_what_pymavlink_reads():

@@ -34,7 +34,7 @@ from rvzcli.control.consensus import UavConsensusController, UgvConsensusControl
 from rvzcli.control.joint import JointController
 from rvzcli.errors import RvzError
 from rvzcli.experiment import Experiment
-from rvzcli.link import endpoints
+from rvzcli.link import endpoints, frames
 from rvzcli.link.tlog import TlogWriter
 from rvzcli.metrics import MetricsAccumulator, Termination
 from rvzcli.onboard.uav_autopilot import MAX_TILT_RAD
@@ -143,6 +143,15 @@ def pack(exp: Experiment, parts: Participants, kernel: ModuleType, write_tlog: b
     P[K.P_LAND_Z], P[K.P_Z_TOL], P[K.P_XY_TOL] = (rv.landing_altitude_m, rv.landing_altitude_tolerance_m,
                                                   rv.landing_position_tolerance_m)
     P[K.P_BOUND] = exp.sim.divergence_distance_m
+    home = parts.uav_link.home
+    if parts.ugv_link.home != home:
+        raise Unsupported("the vehicles report positions from different homes")
+    if home is not None:
+        (x0, y0, z0), east, north, up = frames._tangent_plane(home)
+        P[K.P_HOME_ECEF:K.P_HOME_ECEF + 3] = x0, y0, z0
+        P[K.P_HOME_E:K.P_HOME_E + 3], P[K.P_HOME_N:K.P_HOME_N + 3], P[K.P_HOME_U:K.P_HOME_U + 3] = east, north, up
+        P[K.P_HOME_ALT] = home.altitude_m
+    P[K.P_TWO] = 2.0
 
     uav_id, ugv_id = parts.uav_link.system_id, parts.ugv_link.system_id
     ct_rows = []
@@ -213,6 +222,15 @@ def pack(exp: Experiment, parts: Participants, kernel: ModuleType, write_tlog: b
     IP[K.I_CRC_LPN] = mavlink2.MAVLink_local_position_ned_message.crc_extra
     IP[K.I_CRC_ATT] = mavlink2.MAVLink_attitude_message.crc_extra
     IP[K.I_CRC_SPT] = mavlink2.MAVLink_set_position_target_local_ned_message.crc_extra
+    IP[K.I_CRC_GPI] = mavlink2.MAVLink_global_position_int_message.crc_extra
+    IP[K.I_CRC_STATUSTEXT] = mavlink2.MAVLink_statustext_message.crc_extra
+    IP[K.I_HOME] = int(home is not None)
+    IP[K.I_SEVERITY_NOTICE] = mavlink2.MAV_SEVERITY_NOTICE
+    text = endpoints.DESCENT_STARTED_TEXT.encode()
+    if len(text) > K.IP_SIZE - K.I_TEXT:
+        raise Unsupported("the descent's STATUSTEXT is longer than one STATUSTEXT chunk")
+    IP[K.I_TEXT_LEN] = len(text)
+    IP[K.I_TEXT:K.I_TEXT + len(text)] = np.frombuffer(text, np.uint8)
 
     obstacles = channels[0].obstacles
     OBS = np.array([[*o.position_m, o.radius_m] for o in obstacles], dtype=float).reshape(len(obstacles), 4)

@@ -7,7 +7,8 @@ state, the packets and the metrics come out equal to the reference loop's.
 The MAVLink link stays real: each vehicle's telemetry is encoded into MAVLink 2 packets (the bytes
 pymavlink would make: payload truncation, CRC-16/MCRF4XX with CRC_EXTRA), the controllers learn
 the vehicles only by decoding those bytes (CRC checked, float32 values), and the vehicles obey only
-the SET_POSITION_TARGET_LOCAL_NED packets they decode. Packets nobody reads (HEARTBEAT, ATTITUDE)
+the SET_POSITION_TARGET_LOCAL_NED packets they decode. Packets nobody reads (HEARTBEAT, ATTITUDE,
+GLOBAL_POSITION_INT, STATUSTEXT)
 are encoded and logged but not decoded, as in `rvzcli.link.bus.Link`.
 
 State lives in flat arrays with the named offsets below, so it survives between calls (one call
@@ -32,7 +33,11 @@ P_FCR, P_Q = 23, 24
 P_K1, P_K2, P_K3, P_K4 = 25, 26, 27, 28
 P_K11, P_K12, P_K21, P_K22, P_KR = 29, 30, 31, 32, 33
 P_DKP, P_DKD, P_TRIGGER, P_DLAND = 34, 35, 36, 37
-P_SIZE = 38
+# frames._tangent_plane(home): ECEF x0 y0 z0, then the east, north and up unit vectors (3 each)
+P_HOME_ECEF, P_HOME_E, P_HOME_N, P_HOME_U = 38, 41, 44, 47
+P_HOME_ALT = 50  # the home's altitude [m]
+P_TWO = 51  # 2.0, read at run time so that `s ** P[P_TWO]` stays a libm pow call (CPython's s ** 2)
+P_SIZE = 52
 
 # ---------------------------------------------------------------- integer parameters (array IP)
 I_SUBSTEPS, I_HB_EVERY, I_N_TICKS = 0, 1, 2
@@ -42,7 +47,9 @@ I_VEH_AUTOPILOT, I_CTRL_AUTOPILOT, I_VEH_BASE_MODE, I_STATE_ACTIVE, I_MAVLINK_VE
 I_FRAME, I_MASK_ACCEL, I_MASK_VEL, I_CLEARANCE_PAPER = 15, 16, 17, 18
 I_EPOCH_US, I_WRITE_TLOG = 19, 20
 I_CRC_HB, I_CRC_LPN, I_CRC_ATT, I_CRC_SPT = 21, 22, 23, 24
-IP_SIZE = 25
+I_CRC_GPI, I_CRC_STATUSTEXT, I_HOME, I_SEVERITY_NOTICE = 25, 26, 27, 28
+I_TEXT_LEN, I_TEXT = 29, 30  # endpoints.DESCENT_STARTED_TEXT: its length, then its bytes (50 at most)
+IP_SIZE = 80
 
 # Controller kinds (array CT: one row [kind, system id] per controller endpoint, in link order).
 CTRL_JOINT, CTRL_CONSENSUS_UGV, CTRL_CONSENSUS_UAV = 0, 1, 2
@@ -66,13 +73,16 @@ IS_REJ_SOURCE, IS_REJ_FRAME, IS_REJ_MASK = 3, 4, 5
 IS_HELD_UGV, IS_HELD_UAV, IS_CRUISE_SET, IS_STARTED = 6, 7, 8, 9
 IS_COLL_WHO, IS_COLL_OBS, IS_DECODE_ERRORS = 10, 11, 12
 IS_TLOG_BYTES, IS_TLOG_RECORDS = 13, 14
-IS_SIZE = 15
+IS_ANNOUNCED = 15  # the descent's STATUSTEXT was sent (ControllerEndpoint.descent_announced)
+IS_SIZE = 16
 
 TERM_RUNNING, TERM_LANDED, TERM_COLLISION, TERM_DIVERGED = 0, 1, 2, 3
 
 # MAVLink message ids and sizes
 MSG_HEARTBEAT, MSG_ATTITUDE, MSG_LOCAL_POSITION_NED, MSG_SET_POSITION_TARGET = 0, 30, 32, 84
 LEN_HEARTBEAT, LEN_ATTITUDE, LEN_LOCAL_POSITION_NED, LEN_SET_POSITION_TARGET = 9, 28, 28, 53
+MSG_GLOBAL_POSITION_INT, MSG_STATUSTEXT = 33, 253
+LEN_GLOBAL_POSITION_INT, LEN_STATUSTEXT = 28, 54
 HEADER_LEN = 10
 MAX_TICK_BYTES = 1024  # tlog bytes one tick can produce at most (2 vehicles, 2 controllers)
 
@@ -123,6 +133,88 @@ def ieee_remainder(x: float, y: float) -> float:
 def round_half_even(x: float) -> int:
     """Python's round(x) for a float: nearest integer, ties to even (time_boot_ms, tlog stamps)."""
     return int(np.rint(x))
+
+
+# ============================================================================ local ENU -> WGS-84
+
+# frames' constants, and math.degrees' factor (CPython multiplies by 180 / pi)
+WGS84_A_M, WGS84_E2 = 6378137.0, (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
+RAD_TO_DEG = 180.0 / math.pi
+SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp's split of a double into two 26-bit halves
+
+
+@njit(nt.UniTuple(f8, 2)(f8, f8), cache=True)
+def exact_product(x: float, y: float) -> tuple[float, float]:
+    """x * y and its rounding error, exactly (Dekker's product; CPython's dl_mul)."""
+    z = x * y
+    c = SPLITTER * x
+    xh = c - (c - x)
+    xl = x - xh
+    c = SPLITTER * y
+    yh = c - (c - y)
+    yl = y - yh
+    return z, xl * yl - (((z - xh * yh) - xl * yh) - xh * yl)  # Shewchuk's Two_Product_Tail
+
+
+@njit(f8(f8, f8), cache=True)
+def python_hypot(x: float, y: float) -> float:
+    """math.hypot(x, y) of CPython 3.10+ (its vector_norm, not libm's hypot) for finite, normal inputs:
+    scaled lossless squares summed with their error terms, then one differential correction."""
+    ax, ay = abs(x), abs(y)
+    big = max(ax, ay)
+    if big == 0.0:
+        return big
+    _, max_e = math.frexp(big)
+    scale = math.ldexp(1.0, -max_e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for v in (ax, ay):
+        hi, lo = exact_product(v * scale, v * scale)
+        total = csum + hi
+        frac2 += (csum - total) + hi
+        csum = total
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi, lo = exact_product(-h, h)
+    total = csum + hi
+    frac2 += (csum - total) + hi
+    csum = total
+    frac1 += lo
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale
+
+
+@njit(nt.UniTuple(f8, 3)(f8, f8, f8, F8), cache=True)
+def enu_to_geodetic(de: float, dn: float, du: float, P: np.ndarray) -> tuple[float, float, float]:
+    """frames.enu_to_geodetic: latitude, longitude [deg] and altitude [m] of the paper-frame point
+    (de, dn, du) [m], through ECEF (frames._ecef_to_geodetic: the same 6 rounds, in the same order;
+    `sin(lat) ** 2` is libm's pow, as in CPython, not a product)."""
+    o, e, n, u = P_HOME_ECEF, P_HOME_E, P_HOME_N, P_HOME_U
+    x = P[o] + de * P[e] + dn * P[n] + du * P[u]
+    y = P[o + 1] + de * P[e + 1] + dn * P[n + 1] + du * P[u + 1]
+    z = P[o + 2] + de * P[e + 2] + dn * P[n + 2] + du * P[u + 2]
+    two = P[P_TWO]
+    p = python_hypot(x, y)
+    lat = math.atan2(z, p * (1.0 - WGS84_E2))
+    h = 0.0
+    for _ in range(6):
+        nr = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** two)
+        h = p / math.cos(lat) - nr
+        lat = math.atan2(z, p * (1.0 - WGS84_E2 * nr / (nr + h)))
+    return lat * RAD_TO_DEG, math.atan2(y, x) * RAD_TO_DEG, h
+
+
+@njit(i8(f8), cache=True)
+def heading_cdeg(yaw_ned_rad: float) -> int:
+    """GLOBAL_POSITION_INT's hdg: round(math.degrees(yaw) * 100) % 36000 (Python's modulo: >= 0)."""
+    hdg = round_half_even(yaw_ned_rad * RAD_TO_DEG * 100.0) % 36000
+    return hdg + 36000 if hdg < 0 else hdg
+
+
+@njit(i8(f8), cache=True)
+def int16_clamped(value: float) -> int:
+    """endpoints._int16: round half to even, then clamp to int16."""
+    return max(-32768, min(32767, round_half_even(value)))
 
 
 # ============================================================================ MAVLink 2
@@ -254,6 +346,45 @@ def encode_set_position_target(pkt: np.ndarray, sysid: int, compid: int, ms: int
     pkt[p + 51] = target_component
     pkt[p + 52] = frame
     return finish_packet(pkt, LEN_SET_POSITION_TARGET, sysid, compid, MSG_SET_POSITION_TARGET, crc_extra)
+
+
+@njit(void(U8, i8, i8), cache=True)
+def put_u16(buf: np.ndarray, off: int, v: int) -> None:
+    buf[off] = v & 0xFF
+    buf[off + 1] = (v >> 8) & 0xFF
+
+
+@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8), cache=True)
+def encode_global_position_int(pkt: np.ndarray, sysid: int, compid: int, ms: int, lat: int, lon: int,
+                               alt: int, relative_alt: int, vx: int, vy: int, vz: int, hdg: int,
+                               crc_extra: int) -> int:
+    """GLOBAL_POSITION_INT (id 33), payload '<IiiiihhhH' (two's complement, little-endian)."""
+    p = HEADER_LEN
+    put_u32(pkt, p, ms)
+    put_u32(pkt, p + 4, lat & 0xFFFFFFFF)
+    put_u32(pkt, p + 8, lon & 0xFFFFFFFF)
+    put_u32(pkt, p + 12, alt & 0xFFFFFFFF)
+    put_u32(pkt, p + 16, relative_alt & 0xFFFFFFFF)
+    put_u16(pkt, p + 20, vx & 0xFFFF)
+    put_u16(pkt, p + 22, vy & 0xFFFF)
+    put_u16(pkt, p + 24, vz & 0xFFFF)
+    put_u16(pkt, p + 26, hdg & 0xFFFF)
+    return finish_packet(pkt, LEN_GLOBAL_POSITION_INT, sysid, compid, MSG_GLOBAL_POSITION_INT, crc_extra)
+
+
+@njit(i8(U8, i8, i8, i8, I8, i8, i8), cache=True)
+def encode_statustext(pkt: np.ndarray, sysid: int, compid: int, severity: int, text: np.ndarray,
+                      text_len: int, crc_extra: int) -> int:
+    """STATUSTEXT (id 253), payload '<B50sHB': severity, text[:text_len] zero-padded to 50 bytes,
+    id 0 and chunk_seq 0 (pymavlink's statustext_encode defaults)."""
+    p = HEADER_LEN
+    pkt[p] = severity
+    for i in range(50):
+        pkt[p + 1 + i] = text[i] if i < text_len else 0
+    pkt[p + 51] = 0
+    pkt[p + 52] = 0
+    pkt[p + 53] = 0
+    return finish_packet(pkt, LEN_STATUSTEXT, sysid, compid, MSG_STATUSTEXT, crc_extra)
 
 
 @njit(b1(U8, i8, i8, i8, U8), cache=True)
@@ -546,12 +677,13 @@ def deliver_set_position_target(pkt: np.ndarray, n: int, IP: np.ndarray, IS: np.
         IS[IS_ACCEPTED] += 1
 
 
-@njit(void(i8, f8, b1, i8, I8, F8, I8, F8_3, I8_2, U8, U8, U8, F4, U4), cache=True)
-def vehicle_report(vi: int, t: float, heartbeat: bool, stamp: int, IP: np.ndarray, S: np.ndarray,
+@njit(void(i8, f8, b1, i8, F8, I8, F8, I8, F8_3, I8_2, U8, U8, U8, F4, U4), cache=True)
+def vehicle_report(vi: int, t: float, heartbeat: bool, stamp: int, P: np.ndarray, IP: np.ndarray, S: np.ndarray,
                    IS: np.ndarray, KN: np.ndarray, KF: np.ndarray, pkt: np.ndarray, tbuf: np.ndarray,
                    payload: np.ndarray, f32: np.ndarray, u32: np.ndarray) -> None:
     """VehicleEndpoint.telemetry_packets and their Link.transmit: HEARTBEAT (when due),
-    LOCAL_POSITION_NED and ATTITUDE, in NED (rvzcli.link.frames: N = y, E = x, D = -z)."""
+    LOCAL_POSITION_NED, ATTITUDE and (given a home) GLOBAL_POSITION_INT, in NED
+    (rvzcli.link.frames: N = y, E = x, D = -z)."""
     ms = round_half_even(t * 1000.0) & 0xFFFFFFFF
     if vi == 0:
         sysid, mav_type = IP[I_UAV_ID], IP[I_UAV_MAVTYPE]
@@ -576,6 +708,14 @@ def vehicle_report(vi: int, t: float, heartbeat: bool, stamp: int, IP: np.ndarra
     n = encode_six_floats(pkt, MSG_ATTITUDE, sysid, comp, ms, roll, -pitch, yaw_ned, 0.0, 0.0, 0.0,
                           IP[I_CRC_ATT], f32, u32)
     log_packet(pkt, n, stamp, IP, IS, tbuf)  # nobody reads ATTITUDE: logged, not decoded
+    if IP[I_HOME] != 0:  # endpoints.global_position_int_fields, from the float64 values; not decoded
+        lat, lon, alt = enu_to_geodetic(px, py, pz, P)
+        n = encode_global_position_int(
+            pkt, sysid, comp, ms, round_half_even(lat * 1e7), round_half_even(lon * 1e7),
+            round_half_even(alt * 1000.0), round_half_even((alt - P[P_HOME_ALT]) * 1000.0),
+            int16_clamped(vy * 100.0), int16_clamped(vx * 100.0), int16_clamped(-vz * 100.0),
+            heading_cdeg(yaw_ned), IP[I_CRC_GPI])
+        log_packet(pkt, n, stamp, IP, IS, tbuf)
 
 
 @njit(void(i8, f8, b1, i8, F8_2, F8, I8, I8_2, F8, I8, F8_3, I8_2, U8, U8, U8, F4, U4, I8, F8_2), cache=True)
@@ -584,7 +724,8 @@ def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndar
                     KF: np.ndarray, pkt: np.ndarray, tbuf: np.ndarray, payload: np.ndarray, f32: np.ndarray,
                     u32: np.ndarray, targets: np.ndarray, CMD: np.ndarray) -> None:
     """One controller endpoint's turn in the tick: update, HEARTBEAT (when due) and
-    ControllerEndpoint.command_packets on the link, then the loop's `held` commands."""
+    ControllerEndpoint.command_packets (setpoints, then the descent's STATUSTEXT once) on the link,
+    then the loop's `held` commands."""
     kind, sysid = CT[ci, 0], CT[ci, 1]
     count = controller_update(kind, ci, t, KN, KF, OBS, P, IP, S, IS, targets, CMD)
     comp = IP[I_CTRL_COMP]
@@ -607,6 +748,12 @@ def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndar
                                            f32, u32)
         log_packet(pkt, n, stamp, IP, IS, tbuf)
         deliver_set_position_target(pkt, n, IP, IS, CT, S, payload, f32, u32)
+    # the descent's announcement, once, by the controller that runs the descent (not the UGV's)
+    if kind != CTRL_CONSENSUS_UGV and IS[IS_STARTED] != 0 and IS[IS_ANNOUNCED] == 0:
+        IS[IS_ANNOUNCED] = 1
+        n = encode_statustext(pkt, sysid, comp, IP[I_SEVERITY_NOTICE], IP[I_TEXT:I_TEXT + 50], IP[I_TEXT_LEN],
+                              IP[I_CRC_STATUSTEXT])
+        log_packet(pkt, n, stamp, IP, IS, tbuf)  # nobody reads STATUSTEXT: logged, not decoded
     for c in range(count):
         if targets[c] == IP[I_UGV_ID]:
             base_fb, base_oa, flag = S_HELD_UGV_FB, S_HELD_UGV_OA, IS_HELD_UGV
@@ -667,7 +814,7 @@ def run_ticks(k_start: int, k_end: int, P: np.ndarray, IP: np.ndarray, OBS: np.n
         heartbeat = k % hb_every == 0
         stamp = (IP[I_EPOCH_US] + round_half_even(t * 1e6)) & ~3  # tlog.tlog_timestamp_us
         for vi in range(2):
-            vehicle_report(vi, t, heartbeat, stamp, IP, S, IS, KN, KF, pkt, tbuf, payload, f32, u32)
+            vehicle_report(vi, t, heartbeat, stamp, P, IP, S, IS, KN, KF, pkt, tbuf, payload, f32, u32)
         for ci in range(CT.shape[0]):
             controller_turn(ci, t, heartbeat, stamp, OBS, P, IP, CT, S, IS, KN, KF, pkt, tbuf, payload,
                             f32, u32, targets, CMD)
