@@ -239,9 +239,9 @@ def simulate_plain(
             held.update(transport.exchange(t))
         for endpoint in parts.controllers:
             commands = endpoint.controller.update(t, endpoint.known)
-            packets = endpoint.command_packets(commands, t)
-            if heartbeat:
-                packets.insert(0, endpoint.heartbeat_packet())
+            # packed in the order sent: each packet takes the endpoint's next sequence number
+            packets = [endpoint.heartbeat_packet()] if heartbeat else []
+            packets += endpoint.command_packets(commands, t)
             link.transmit(endpoint, packets, t)
             for command in commands:
                 held[command.target_system] = command

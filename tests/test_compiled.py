@@ -48,13 +48,9 @@ def test_landing_times_and_efforts_stay_within_0_1_percent_of_the_plain_loop(bot
     for name in ("landing_time_s", "effort_ugv_total", "effort_ugv_controller", "effort_uav_total",
                  "effort_uav_controller", "distance_ugv_m", "distance_uav_m", "descent_start_s"):
         assert getattr(c, name) == pytest.approx(getattr(p, name), rel=1e-3), name
-    # Stronger than the tolerance: the same expressions in the same order give the same numbers,
-    # but for the least clearances (math.dist against a plain square root: the last bit at most).
-    assert (c.landing_time_s, c.effort_ugv_total, c.effort_uav_total) == \
-        (p.landing_time_s, p.effort_ugv_total, p.effort_uav_total)
-    for mine, reference in zip((*c.min_clearance_uav_m, *c.min_clearance_ugv_m),
-                               (*p.min_clearance_uav_m, *p.min_clearance_ugv_m), strict=True):
-        assert mine == pytest.approx(reference, rel=1e-14)
+    # Stronger than the tolerance: the same expressions in the same order (math.dist and math.hypot
+    # as CPython computes them) give the same numbers, every metric to the last bit.
+    assert c == p
 
 
 @pytest.mark.parametrize(("n", "choice"), RUNS)
@@ -90,19 +86,20 @@ def test_kernel_packets_are_byte_identical_to_pymavlink():
     for _ in range(500):
         sysid, compid, ms = rng.randrange(256), rng.randrange(256), rng.randrange(2**32)
         mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        mav.seq = seq = rng.randrange(256)  # pack() numbers the packet with it (and leaves it)
         a, b, c, d, e, f = _values(rng, 6)
-        n = K.encode_six_floats(pkt, 32, sysid, compid, ms, a, b, c, d, e, f, CRC[32], f32, u32)
+        n = K.encode_six_floats(pkt, 32, sysid, compid, seq, ms, a, b, c, d, e, f, CRC[32], f32, u32)
         assert bytes(pkt[:n]) == mav.local_position_ned_encode(ms, a, b, c, d, e, f).pack(mav)
-        n = K.encode_six_floats(pkt, 30, sysid, compid, ms, a, b, c, 0.0, 0.0, 0.0, CRC[30], f32, u32)
+        n = K.encode_six_floats(pkt, 30, sysid, compid, seq, ms, a, b, c, 0.0, 0.0, 0.0, CRC[30], f32, u32)
         assert bytes(pkt[:n]) == mav.attitude_encode(ms, a, b, c, 0.0, 0.0, 0.0).pack(mav)
         hb = [rng.randrange(256) for _ in range(5)]
         custom = rng.choice([0, rng.randrange(2**32)])
-        n = K.encode_heartbeat(pkt, sysid, compid, *hb[:3], custom, hb[3], hb[4], CRC[0])
+        n = K.encode_heartbeat(pkt, sysid, compid, seq, *hb[:3], custom, hb[3], hb[4], CRC[0])
         assert bytes(pkt[:n]) == mav.heartbeat_encode(*hb[:3], custom, hb[3], hb[4]).pack(mav)
         vel, acc = np.array(_values(rng, 3)), np.array(_values(rng, 3))
         target, tcomp, frame, mask = rng.randrange(256), rng.randrange(256), rng.randrange(256), \
             rng.choice([3135, 3527, rng.randrange(2**16)])
-        n = K.encode_set_position_target(pkt, sysid, compid, ms, target, tcomp, frame, mask, *vel, *acc,
+        n = K.encode_set_position_target(pkt, sysid, compid, seq, ms, target, tcomp, frame, mask, *vel, *acc,
                                          CRC[84], f32, u32)
         expected = mav.set_position_target_local_ned_encode(ms, target, tcomp, frame, mask, 0.0, 0.0, 0.0,
                                                             *vel, *acc, 0.0, 0.0).pack(mav)
@@ -117,14 +114,15 @@ def test_kernel_global_position_int_and_statustext_are_byte_identical_to_pymavli
     for _ in range(1000):
         sysid, compid, ms = rng.randrange(256), rng.randrange(256), rng.randrange(2**32)
         mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        mav.seq = seq = rng.randrange(256)
         ints = [rng.choice([0, -1, rng.randrange(-2**31, 2**31)]) for _ in range(4)]
         ints += [rng.choice([0, -1, -32768, 32767, rng.randrange(-2**15, 2**15)]) for _ in range(3)]
         ints.append(rng.choice([0, 35999, rng.randrange(36000)]))
-        n = K.encode_global_position_int(pkt, sysid, compid, ms, *ints, gpi)
+        n = K.encode_global_position_int(pkt, sysid, compid, seq, ms, *ints, gpi)
         assert bytes(pkt[:n]) == mav.global_position_int_encode(ms, *ints).pack(mav)
         text = bytes(rng.randrange(32, 127) for _ in range(rng.randrange(1, 51)))
         severity = rng.randrange(8)
-        n = K.encode_statustext(pkt, sysid, compid, severity, np.frombuffer(text, np.uint8).astype(np.int64),
+        n = K.encode_statustext(pkt, sysid, compid, seq, severity, np.frombuffer(text, np.uint8).astype(np.int64),
                                 len(text), text_crc)
         assert bytes(pkt[:n]) == mav.statustext_encode(severity, text).pack(mav)
 
@@ -138,13 +136,17 @@ def _home_parameters(home: frames.Geodetic) -> np.ndarray:
     return P
 
 
-def test_kernel_geodetic_conversion_and_global_position_int_fields_equal_the_plain_paths():
-    """Bit for bit: CPython's hypot and s ** 2 (libm pow, which differs from s * s about once in a
+def test_kernel_norms_geodetic_conversion_and_global_position_int_fields_equal_the_plain_paths():
+    """Bit for bit: CPython's hypot and dist, and s ** 2 (libm pow, which differs from s * s about once in a
     thousand) are the kernel's too, so the integers of GLOBAL_POSITION_INT come out the same."""
     rng = random.Random(10)
     for x, y in [(rng.uniform(-7e6, 7e6), rng.uniform(-7e6, 7e6)) for _ in range(20000)] + \
-            [(3.0, 4.0), (0.0, 0.0), (-0.0, 5e-3), (1e-300, 1.0)]:
+            [(3.0, 4.0), (0.0, 0.0), (-0.0, 5e-3), (1e-300, 1.0), (5e-324, 1e-310), (math.inf, math.nan)]:
         assert K.python_hypot(x, y) == math.hypot(x, y), (x, y)
+    for _ in range(20000):  # math.dist of a plant step and of an obstacle: every scale
+        v = [rng.uniform(-1.0, 1.0) * 10.0 ** rng.randrange(-12, 4) for _ in range(3)]
+        assert K.python_norm(*v) == math.dist(v, (0.0, 0.0, 0.0)) == math.hypot(*v), v
+    assert math.isnan(K.python_norm(math.nan, 1.0, 0.0)) and K.python_norm(math.nan, -math.inf, 0.0) == math.inf
     for _ in range(10):
         home = frames.Geodetic(rng.uniform(-80.0, 80.0), rng.uniform(-180.0, 180.0), rng.uniform(-50.0, 3000.0))
         P = _home_parameters(home)

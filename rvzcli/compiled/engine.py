@@ -241,6 +241,8 @@ def pack(exp: Experiment, parts: Participants, kernel: ModuleType, write_tlog: b
     S[K.S_UGV_SP:K.S_UGV_SP + 3] = ugv.velocity_setpoint
     S[K.S_UGV_LASTV:K.S_UGV_LASTV + 2] = ugv._last_velocity[:2]
     n_ctrl = len(ct_rows)
+    if n_ctrl > K.MAX_CONTROLLERS:
+        raise Unsupported(f"more than {K.MAX_CONTROLLERS} controllers")
     return Packed(
         P=P, IP=IP, OBS=OBS, CT=np.array(ct_rows, dtype=np.int64).reshape(n_ctrl, 2), S=S,
         IS=np.zeros(K.IS_SIZE, np.int64), KN=np.zeros((n_ctrl, 2, 6)), KF=np.zeros((n_ctrl, 2), np.int64),

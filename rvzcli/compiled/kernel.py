@@ -74,7 +74,9 @@ IS_HELD_UGV, IS_HELD_UAV, IS_CRUISE_SET, IS_STARTED = 6, 7, 8, 9
 IS_COLL_WHO, IS_COLL_OBS, IS_DECODE_ERRORS = 10, 11, 12
 IS_TLOG_BYTES, IS_TLOG_RECORDS = 13, 14
 IS_ANNOUNCED = 15  # the descent's STATUSTEXT was sent (ControllerEndpoint.descent_announced)
-IS_SIZE = 16
+# each sender's next MAVLink sequence number (its MAVLink instance's seq): UAV, UGV, then controllers
+IS_SEQ, MAX_CONTROLLERS = 16, 2
+IS_SIZE = IS_SEQ + 2 + MAX_CONTROLLERS
 
 TERM_RUNNING, TERM_LANDED, TERM_COLLISION, TERM_DIVERGED = 0, 1, 2, 3
 
@@ -156,20 +158,18 @@ def exact_product(x: float, y: float) -> tuple[float, float]:
     return z, xl * yl - (((z - xh * yh) - xl * yh) - xh * yl)  # Shewchuk's Two_Product_Tail
 
 
-@njit(f8(f8, f8), cache=True)
-def python_hypot(x: float, y: float) -> float:
-    """math.hypot(x, y) of CPython 3.10+ (its vector_norm, not libm's hypot) for finite, normal inputs:
-    scaled lossless squares summed with their error terms, then one differential correction."""
-    ax, ay = abs(x), abs(y)
-    big = max(ax, ay)
-    if big == 0.0:
-        return big
+DBL_MIN = 2.2250738585072014e-308  # the least normal double
+
+
+@njit(f8(f8, f8, f8, f8), cache=True)
+def _scaled_norm(a: float, b: float, c: float, big: float) -> float:
+    """CPython's vector_norm for finite a, b, c >= 0 whose largest, big, is normal and non-zero."""
     _, max_e = math.frexp(big)
     scale = math.ldexp(1.0, -max_e)
     csum, frac1, frac2 = 1.0, 0.0, 0.0
-    for v in (ax, ay):
-        hi, lo = exact_product(v * scale, v * scale)
-        total = csum + hi
+    for v in (a, b, c):
+        hi, lo = exact_product(v * scale, v * scale)  # lossless scaling and squaring
+        total = csum + hi  # lossless addition (CPython's dl_fast_sum)
         frac2 += (csum - total) + hi
         csum = total
         frac1 += lo
@@ -180,8 +180,33 @@ def python_hypot(x: float, y: float) -> float:
     csum = total
     frac1 += lo
     x = csum - 1.0 + (frac1 + frac2)
-    h += x / (2.0 * h)
+    h += x / (2.0 * h)  # differential correction
     return h / scale
+
+
+@njit(f8(f8, f8, f8), cache=True)
+def python_norm(x: float, y: float, z: float) -> float:
+    """CPython 3.10+'s math.hypot(x, y, z), which is also math.dist's (its vector_norm, not libm's
+    hypot nor a plain square root, which differ in the last bit now and then): lossless scaled
+    squares summed with their error terms, then one differential correction. A zero z adds nothing,
+    so python_norm(x, y, 0.0) is math.hypot(x, y)."""
+    a, b, c = abs(x), abs(y), abs(z)
+    if math.isinf(a) or math.isinf(b) or math.isinf(c):
+        return math.inf
+    if math.isnan(a) or math.isnan(b) or math.isnan(c):
+        return math.nan
+    big = max(a, max(b, c))
+    if big == 0.0:
+        return big
+    if big < 2.0 ** -1024:  # CPython's frexp exponent below -1023: scale into the normal range first
+        return DBL_MIN * _scaled_norm(a / DBL_MIN, b / DBL_MIN, c / DBL_MIN, big / DBL_MIN)
+    return _scaled_norm(a, b, c, big)
+
+
+@njit(f8(f8, f8), cache=True)
+def python_hypot(x: float, y: float) -> float:
+    """CPython's math.hypot(x, y)."""
+    return python_norm(x, y, 0.0)
 
 
 @njit(nt.UniTuple(f8, 3)(f8, f8, f8, F8), cache=True)
@@ -263,12 +288,12 @@ def get_f32(buf: np.ndarray, off: int, f32: np.ndarray, u32: np.ndarray) -> floa
     return float(f32[0])
 
 
-@njit(i8(U8, i8, i8, i8, i8, i8), cache=True)
-def finish_packet(pkt: np.ndarray, payload_len: int, sysid: int, compid: int, msgid: int,
+@njit(i8(U8, i8, i8, i8, i8, i8, i8), cache=True)
+def finish_packet(pkt: np.ndarray, payload_len: int, sysid: int, compid: int, seq: int, msgid: int,
                   crc_extra: int) -> int:
     """Header and checksum around the payload already at pkt[10:], as pymavlink's _pack: MAVLink 2
-    drops trailing zero payload bytes (keeping one); no signing; sequence number 0 (pymavlink's
-    encode().pack(), which the plain endpoints use, never advances it). Returns the length."""
+    drops trailing zero payload bytes (keeping one); no signing; the sender's sequence number `seq`
+    (endpoints.pack). Returns the length."""
     plen = payload_len
     while plen > 1 and pkt[HEADER_LEN + plen - 1] == 0:
         plen -= 1
@@ -276,7 +301,7 @@ def finish_packet(pkt: np.ndarray, payload_len: int, sysid: int, compid: int, ms
     pkt[1] = plen
     pkt[2] = 0
     pkt[3] = 0
-    pkt[4] = 0
+    pkt[4] = seq
     pkt[5] = sysid
     pkt[6] = compid
     pkt[7] = msgid & 0xFF
@@ -289,8 +314,8 @@ def finish_packet(pkt: np.ndarray, payload_len: int, sysid: int, compid: int, ms
     return end + 2
 
 
-@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, i8, i8), cache=True)
-def encode_heartbeat(pkt: np.ndarray, sysid: int, compid: int, mav_type: int, autopilot: int,
+@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8), cache=True)
+def encode_heartbeat(pkt: np.ndarray, sysid: int, compid: int, seq: int, mav_type: int, autopilot: int,
                      base_mode: int, custom_mode: int, system_status: int, mavlink_version: int,
                      crc_extra: int) -> int:
     """HEARTBEAT (id 0), payload '<IBBBBB'."""
@@ -301,11 +326,11 @@ def encode_heartbeat(pkt: np.ndarray, sysid: int, compid: int, mav_type: int, au
     pkt[p + 6] = base_mode
     pkt[p + 7] = system_status
     pkt[p + 8] = mavlink_version
-    return finish_packet(pkt, LEN_HEARTBEAT, sysid, compid, MSG_HEARTBEAT, crc_extra)
+    return finish_packet(pkt, LEN_HEARTBEAT, sysid, compid, seq, MSG_HEARTBEAT, crc_extra)
 
 
-@njit(i8(U8, i8, i8, i8, i8, f8, f8, f8, f8, f8, f8, i8, F4, U4), cache=True)
-def encode_six_floats(pkt: np.ndarray, msgid: int, sysid: int, compid: int, ms: int, a: float, b: float,
+@njit(i8(U8, i8, i8, i8, i8, i8, f8, f8, f8, f8, f8, f8, i8, F4, U4), cache=True)
+def encode_six_floats(pkt: np.ndarray, msgid: int, sysid: int, compid: int, seq: int, ms: int, a: float, b: float,
                       c: float, d: float, e: float, f: float, crc_extra: int, f32: np.ndarray,
                       u32: np.ndarray) -> int:
     """LOCAL_POSITION_NED (id 32: x y z vx vy vz) or ATTITUDE (id 30: roll pitch yaw and their rates),
@@ -318,11 +343,11 @@ def encode_six_floats(pkt: np.ndarray, msgid: int, sysid: int, compid: int, ms: 
     put_f32(pkt, p + 16, d, f32, u32)
     put_f32(pkt, p + 20, e, f32, u32)
     put_f32(pkt, p + 24, f, f32, u32)
-    return finish_packet(pkt, LEN_LOCAL_POSITION_NED, sysid, compid, msgid, crc_extra)
+    return finish_packet(pkt, LEN_LOCAL_POSITION_NED, sysid, compid, seq, msgid, crc_extra)
 
 
-@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, f8, f8, f8, f8, f8, f8, i8, F4, U4), cache=True)
-def encode_set_position_target(pkt: np.ndarray, sysid: int, compid: int, ms: int, target_system: int,
+@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, i8, f8, f8, f8, f8, f8, f8, i8, F4, U4), cache=True)
+def encode_set_position_target(pkt: np.ndarray, sysid: int, compid: int, seq: int, ms: int, target_system: int,
                                target_component: int, frame: int, type_mask: int, vx: float, vy: float,
                                vz: float, afx: float, afy: float, afz: float, crc_extra: int, f32: np.ndarray,
                                u32: np.ndarray) -> int:
@@ -345,7 +370,7 @@ def encode_set_position_target(pkt: np.ndarray, sysid: int, compid: int, ms: int
     pkt[p + 50] = target_system
     pkt[p + 51] = target_component
     pkt[p + 52] = frame
-    return finish_packet(pkt, LEN_SET_POSITION_TARGET, sysid, compid, MSG_SET_POSITION_TARGET, crc_extra)
+    return finish_packet(pkt, LEN_SET_POSITION_TARGET, sysid, compid, seq, MSG_SET_POSITION_TARGET, crc_extra)
 
 
 @njit(void(U8, i8, i8), cache=True)
@@ -354,8 +379,8 @@ def put_u16(buf: np.ndarray, off: int, v: int) -> None:
     buf[off + 1] = (v >> 8) & 0xFF
 
 
-@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8), cache=True)
-def encode_global_position_int(pkt: np.ndarray, sysid: int, compid: int, ms: int, lat: int, lon: int,
+@njit(i8(U8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8, i8), cache=True)
+def encode_global_position_int(pkt: np.ndarray, sysid: int, compid: int, seq: int, ms: int, lat: int, lon: int,
                                alt: int, relative_alt: int, vx: int, vy: int, vz: int, hdg: int,
                                crc_extra: int) -> int:
     """GLOBAL_POSITION_INT (id 33), payload '<IiiiihhhH' (two's complement, little-endian)."""
@@ -369,11 +394,11 @@ def encode_global_position_int(pkt: np.ndarray, sysid: int, compid: int, ms: int
     put_u16(pkt, p + 22, vy & 0xFFFF)
     put_u16(pkt, p + 24, vz & 0xFFFF)
     put_u16(pkt, p + 26, hdg & 0xFFFF)
-    return finish_packet(pkt, LEN_GLOBAL_POSITION_INT, sysid, compid, MSG_GLOBAL_POSITION_INT, crc_extra)
+    return finish_packet(pkt, LEN_GLOBAL_POSITION_INT, sysid, compid, seq, MSG_GLOBAL_POSITION_INT, crc_extra)
 
 
-@njit(i8(U8, i8, i8, i8, I8, i8, i8), cache=True)
-def encode_statustext(pkt: np.ndarray, sysid: int, compid: int, severity: int, text: np.ndarray,
+@njit(i8(U8, i8, i8, i8, i8, I8, i8, i8), cache=True)
+def encode_statustext(pkt: np.ndarray, sysid: int, compid: int, seq: int, severity: int, text: np.ndarray,
                       text_len: int, crc_extra: int) -> int:
     """STATUSTEXT (id 253), payload '<B50sHB': severity, text[:text_len] zero-padded to 50 bytes,
     id 0 and chunk_seq 0 (pymavlink's statustext_encode defaults)."""
@@ -384,7 +409,7 @@ def encode_statustext(pkt: np.ndarray, sysid: int, compid: int, severity: int, t
     pkt[p + 51] = 0
     pkt[p + 52] = 0
     pkt[p + 53] = 0
-    return finish_packet(pkt, LEN_STATUSTEXT, sysid, compid, MSG_STATUSTEXT, crc_extra)
+    return finish_packet(pkt, LEN_STATUSTEXT, sysid, compid, seq, MSG_STATUSTEXT, crc_extra)
 
 
 @njit(b1(U8, i8, i8, i8, U8), cache=True)
@@ -532,7 +557,7 @@ def uav_command(t: float, KN: np.ndarray, ci: int, fbx: float, fby: float, OBS: 
     """control.base.UavChannel.command, with control.descent.Descent.vertical_acceleration, from
     what controller ci knows (KN[ci, 0] the UAV, KN[ci, 1] the UGV), into command slot c."""
     ax, ay, az, zdot = KN[ci, 0, 0], KN[ci, 0, 1], KN[ci, 0, 2], KN[ci, 0, 5]
-    separation = math.hypot(ax - KN[ci, 1, 0], ay - KN[ci, 1, 1])
+    separation = python_hypot(ax - KN[ci, 1, 0], ay - KN[ci, 1, 1])  # control.base's math.hypot
     if IS[IS_CRUISE_SET] == 0:
         S[S_CRUISE] = az
         IS[IS_CRUISE_SET] = 1
@@ -597,6 +622,14 @@ def controller_update(kind: int, ci: int, t: float, KN: np.ndarray, KF: np.ndarr
 
 
 # ============================================================================ the link
+
+@njit(i8(I8, i8), cache=True)
+def next_seq(IS: np.ndarray, sender: int) -> int:
+    """The sender's sequence number for its next packet, which then advances mod 256 (endpoints.pack)."""
+    seq = IS[IS_SEQ + sender]
+    IS[IS_SEQ + sender] = (seq + 1) % 256
+    return seq
+
 
 @njit(void(U8, i8, i8, I8, I8, U8), cache=True)
 def log_packet(pkt: np.ndarray, n: int, stamp: int, IP: np.ndarray, IS: np.ndarray, tbuf: np.ndarray) -> None:
@@ -697,21 +730,21 @@ def vehicle_report(vi: int, t: float, heartbeat: bool, stamp: int, P: np.ndarray
         roll, pitch, yaw = 0.0, 0.0, S[S_UGV + 2]
     comp = IP[I_VEH_COMP]
     if heartbeat:
-        n = encode_heartbeat(pkt, sysid, comp, mav_type, IP[I_VEH_AUTOPILOT], IP[I_VEH_BASE_MODE], 0,
-                             IP[I_STATE_ACTIVE], IP[I_MAVLINK_VERSION], IP[I_CRC_HB])
+        n = encode_heartbeat(pkt, sysid, comp, next_seq(IS, vi), mav_type, IP[I_VEH_AUTOPILOT],
+                             IP[I_VEH_BASE_MODE], 0, IP[I_STATE_ACTIVE], IP[I_MAVLINK_VERSION], IP[I_CRC_HB])
         log_packet(pkt, n, stamp, IP, IS, tbuf)
-    n = encode_six_floats(pkt, MSG_LOCAL_POSITION_NED, sysid, comp, ms, py, px, -pz, vy, vx, -vz,
-                          IP[I_CRC_LPN], f32, u32)
+    n = encode_six_floats(pkt, MSG_LOCAL_POSITION_NED, sysid, comp, next_seq(IS, vi), ms, py, px, -pz,
+                          vy, vx, -vz, IP[I_CRC_LPN], f32, u32)
     log_packet(pkt, n, stamp, IP, IS, tbuf)
     deliver_local_position(pkt, n, IP, IS, KN, KF, payload, f32, u32)
     yaw_ned = ieee_remainder(math.pi / 2.0 - yaw, TAU)  # frames.heading_enu_to_ned
-    n = encode_six_floats(pkt, MSG_ATTITUDE, sysid, comp, ms, roll, -pitch, yaw_ned, 0.0, 0.0, 0.0,
-                          IP[I_CRC_ATT], f32, u32)
+    n = encode_six_floats(pkt, MSG_ATTITUDE, sysid, comp, next_seq(IS, vi), ms, roll, -pitch, yaw_ned,
+                          0.0, 0.0, 0.0, IP[I_CRC_ATT], f32, u32)
     log_packet(pkt, n, stamp, IP, IS, tbuf)  # nobody reads ATTITUDE: logged, not decoded
     if IP[I_HOME] != 0:  # endpoints.global_position_int_fields, from the float64 values; not decoded
         lat, lon, alt = enu_to_geodetic(px, py, pz, P)
         n = encode_global_position_int(
-            pkt, sysid, comp, ms, round_half_even(lat * 1e7), round_half_even(lon * 1e7),
+            pkt, sysid, comp, next_seq(IS, vi), ms, round_half_even(lat * 1e7), round_half_even(lon * 1e7),
             round_half_even(alt * 1000.0), round_half_even((alt - P[P_HOME_ALT]) * 1000.0),
             int16_clamped(vy * 100.0), int16_clamped(vx * 100.0), int16_clamped(-vz * 100.0),
             heading_cdeg(yaw_ned), IP[I_CRC_GPI])
@@ -730,8 +763,8 @@ def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndar
     count = controller_update(kind, ci, t, KN, KF, OBS, P, IP, S, IS, targets, CMD)
     comp = IP[I_CTRL_COMP]
     if heartbeat:
-        n = encode_heartbeat(pkt, sysid, comp, IP[I_CTRL_MAVTYPE], IP[I_CTRL_AUTOPILOT], 0, 0,
-                             IP[I_STATE_ACTIVE], IP[I_MAVLINK_VERSION], IP[I_CRC_HB])
+        n = encode_heartbeat(pkt, sysid, comp, next_seq(IS, 2 + ci), IP[I_CTRL_MAVTYPE], IP[I_CTRL_AUTOPILOT],
+                             0, 0, IP[I_STATE_ACTIVE], IP[I_MAVLINK_VERSION], IP[I_CRC_HB])
         log_packet(pkt, n, stamp, IP, IS, tbuf)
     ms = round_half_even(t * 1000.0) & 0xFFFFFFFF
     for c in range(count):
@@ -739,20 +772,20 @@ def controller_turn(ci: int, t: float, heartbeat: bool, stamp: int, OBS: np.ndar
         t0, t1, t2 = CMD[c, 0] + CMD[c, 3], CMD[c, 1] + CMD[c, 4], CMD[c, 2] + CMD[c, 5]
         north, east, down = t1, t0, -t2
         if targets[c] == IP[I_UAV_ID]:  # acceleration setpoint
-            n = encode_set_position_target(pkt, sysid, comp, ms, targets[c], IP[I_VEH_COMP], IP[I_FRAME],
-                                           IP[I_MASK_ACCEL], 0.0, 0.0, 0.0, north, east, down, IP[I_CRC_SPT],
-                                           f32, u32)
+            n = encode_set_position_target(pkt, sysid, comp, next_seq(IS, 2 + ci), ms, targets[c],
+                                           IP[I_VEH_COMP], IP[I_FRAME], IP[I_MASK_ACCEL], 0.0, 0.0, 0.0,
+                                           north, east, down, IP[I_CRC_SPT], f32, u32)
         else:  # velocity setpoint
-            n = encode_set_position_target(pkt, sysid, comp, ms, targets[c], IP[I_VEH_COMP], IP[I_FRAME],
-                                           IP[I_MASK_VEL], north, east, down, 0.0, 0.0, 0.0, IP[I_CRC_SPT],
-                                           f32, u32)
+            n = encode_set_position_target(pkt, sysid, comp, next_seq(IS, 2 + ci), ms, targets[c],
+                                           IP[I_VEH_COMP], IP[I_FRAME], IP[I_MASK_VEL], north, east, down,
+                                           0.0, 0.0, 0.0, IP[I_CRC_SPT], f32, u32)
         log_packet(pkt, n, stamp, IP, IS, tbuf)
         deliver_set_position_target(pkt, n, IP, IS, CT, S, payload, f32, u32)
     # the descent's announcement, once, by the controller that runs the descent (not the UGV's)
     if kind != CTRL_CONSENSUS_UGV and IS[IS_STARTED] != 0 and IS[IS_ANNOUNCED] == 0:
         IS[IS_ANNOUNCED] = 1
-        n = encode_statustext(pkt, sysid, comp, IP[I_SEVERITY_NOTICE], IP[I_TEXT:I_TEXT + 50], IP[I_TEXT_LEN],
-                              IP[I_CRC_STATUSTEXT])
+        n = encode_statustext(pkt, sysid, comp, next_seq(IS, 2 + ci), IP[I_SEVERITY_NOTICE],
+                              IP[I_TEXT:I_TEXT + 50], IP[I_TEXT_LEN], IP[I_CRC_STATUSTEXT])
         log_packet(pkt, n, stamp, IP, IS, tbuf)  # nobody reads STATUSTEXT: logged, not decoded
     for c in range(count):
         if targets[c] == IP[I_UGV_ID]:
@@ -781,7 +814,7 @@ def check_clearance(S: np.ndarray, OBS: np.ndarray, MINC: np.ndarray) -> int:
                 dx, dy, dz = ax - ox, ay - oy, az - oz
             else:
                 dx, dy, dz = gx - ox, gy - oy, 0.0 - oz
-            c = math.sqrt(dx * dx + dy * dy + dz * dz) - r
+            c = python_norm(dx, dy, dz) - r  # math.dist
             if c < MINC[who, i]:
                 MINC[who, i] = c
             if c < 0.0 and hit < 0:
@@ -856,10 +889,8 @@ def run_ticks(k_start: int, k_end: int, P: np.ndarray, IP: np.ndarray, OBS: np.n
             S[S_EFF_UGV_T] += (g_t0 * g_t0 + g_t1 * g_t1) * dt
             S[S_EFF_UAV_C] += (a_fb0 * a_fb0 + a_fb1 * a_fb1) * dt
             S[S_EFF_UAV_T] += (a_t0 * a_t0 + a_t1 * a_t1) * dt
-            dx, dy, dz = ax - pa0x, ay - pa0y, az - pa0z
-            S[S_DIST_UAV] += math.sqrt(dx * dx + dy * dy + dz * dz)
-            dx, dy = gx - pg0x, gy - pg0y
-            S[S_DIST_UGV] += math.sqrt(dx * dx + dy * dy)
+            S[S_DIST_UAV] += python_norm(ax - pa0x, ay - pa0y, az - pa0z)  # math.dist
+            S[S_DIST_UGV] += python_hypot(gx - pg0x, gy - pg0y)
             # termination, in the plain loop's order: divergence, collision, landing
             finite = True
             for i in range(12):
@@ -876,7 +907,7 @@ def run_ticks(k_start: int, k_end: int, P: np.ndarray, IP: np.ndarray, OBS: np.n
                 IS[IS_COLL_OBS] = hit // 2
                 IS[IS_COLL_WHO] = hit % 2
                 return k + 1
-            if math.hypot(ax - gx, ay - gy) < xy_tol and abs(az - landing_z) < z_tol:
+            if python_hypot(ax - gx, ay - gy) < xy_tol and abs(az - landing_z) < z_tol:
                 IS[IS_TERM] = TERM_LANDED
                 S[S_LANDING_T] = t
                 return k + 1
@@ -934,7 +965,7 @@ def time_mavlink(n_encode: int, n_decode: int, IP: np.ndarray) -> int:
     u32 = f32.view(np.uint32)
     n = 0
     for i in range(n_encode):
-        n = encode_six_floats(pkt, MSG_LOCAL_POSITION_NED, 1, 1, i, 1.0 + i, 2.0, -3.0, 0.1, 0.2, 0.3,
+        n = encode_six_floats(pkt, MSG_LOCAL_POSITION_NED, 1, 1, i % 256, i, 1.0 + i, 2.0, -3.0, 0.1, 0.2, 0.3,
                               IP[I_CRC_LPN], f32, u32)
     ok = 0
     for _ in range(n_decode):

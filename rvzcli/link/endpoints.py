@@ -41,6 +41,15 @@ REFUSAL_REASONS = ("unsigned", "bad signature", "replayed signature", "unknown s
 DESCENT_STARTED_TEXT = "rvz: descent started"
 
 
+def pack(mav: mavlink2.MAVLink, message: mavlink2.MAVLink_message) -> bytes:
+    """`message` as a packet from `mav`'s system and component, numbered with `mav`'s sequence number,
+    which then advances (mod 256), as pymavlink's MAVLink.send does: ground stations count lost
+    packets from the gaps. (`message.pack(mav)` alone would leave every packet at 0.)"""
+    packet = message.pack(mav)
+    mav.seq = (mav.seq + 1) % 256
+    return packet
+
+
 def time_boot_ms(time_s: float) -> int:
     return round(time_s * 1000.0) & 0xFFFFFFFF
 
@@ -94,18 +103,18 @@ class VehicleEndpoint:
         packets = []
         if heartbeat:
             packets.append(self.heartbeat_packet())
-        packets.append(mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz).pack(mav))
-        packets.append(mav.attitude_encode(ms, roll, pitch, yaw, 0.0, 0.0, 0.0).pack(mav))
+        packets.append(pack(mav, mav.local_position_ned_encode(ms, x, y, z, vx, vy, vz)))
+        packets.append(pack(mav, mav.attitude_encode(ms, roll, pitch, yaw, 0.0, 0.0, 0.0)))
         if self.home is not None:
-            packets.append(mav.global_position_int_encode(
-                ms, *global_position_int_fields(t, yaw, self.home)).pack(mav))
+            packets.append(pack(mav, mav.global_position_int_encode(
+                ms, *global_position_int_fields(t, yaw, self.home))))
         return packets
 
     def heartbeat_packet(self, state: int = mavlink2.MAV_STATE_ACTIVE) -> bytes:
-        return self.mav.heartbeat_encode(
+        return pack(self.mav, self.mav.heartbeat_encode(
             MAV_TYPE[self.vehicle.kind], mavlink2.MAV_AUTOPILOT_GENERIC,
             mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED, 0, state,
-        ).pack(self.mav)
+        ))
 
     def receive(self, message: mavlink2.MAVLink_message) -> None:
         if message.get_msgId() != mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
@@ -171,10 +180,10 @@ class ControllerEndpoint:
         )
 
     def heartbeat_packet(self) -> bytes:
-        return self.mav.heartbeat_encode(
+        return pack(self.mav, self.mav.heartbeat_encode(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink2.MAV_STATE_ACTIVE,
-        ).pack(self.mav)
+        ))
 
     def command_packets(self, commands: Iterable[Command], time_s: float) -> list[bytes]:
         ms = time_boot_ms(time_s)
@@ -186,14 +195,12 @@ class ControllerEndpoint:
                 acc = (north, east, down)
             else:
                 vel = (north, east, down)
-            packets.append(
-                self.mav.set_position_target_local_ned_encode(
-                    ms, command.target_system, VEHICLE_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED,
-                    TYPE_MASK[command.kind], 0.0, 0.0, 0.0, *vel, *acc, 0.0, 0.0,
-                ).pack(self.mav)
-            )
+            packets.append(pack(self.mav, self.mav.set_position_target_local_ned_encode(
+                ms, command.target_system, VEHICLE_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED,
+                TYPE_MASK[command.kind], 0.0, 0.0, 0.0, *vel, *acc, 0.0, 0.0,
+            )))
         if not self.descent_announced and self.controller.descent_started_s is not None:
             self.descent_announced = True
-            packets.append(self.mav.statustext_encode(
-                mavlink2.MAV_SEVERITY_NOTICE, DESCENT_STARTED_TEXT.encode()).pack(self.mav))
+            packets.append(pack(self.mav, self.mav.statustext_encode(
+                mavlink2.MAV_SEVERITY_NOTICE, DESCENT_STARTED_TEXT.encode())))
         return packets

@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli import __version__
 from rvzcli.link.bus import message_id
-from rvzcli.link.endpoints import VEHICLE_COMPONENT, VehicleEndpoint
+from rvzcli.link.endpoints import VEHICLE_COMPONENT, VehicleEndpoint, pack
 from rvzcli.link.udp import Peer
 from rvzcli.signals import VehicleKind
 
@@ -123,19 +123,19 @@ class VehicleServices:
     def sys_status_packet(self, received: int, malformed: int) -> bytes:
         controls = _CONTROLS[self.endpoint.vehicle.kind]
         drop_rate = round(10000 * malformed / received) if received else 0  # c%
-        return self.endpoint.mav.sys_status_encode(
+        return pack(self.endpoint.mav, self.endpoint.mav.sys_status_encode(
             controls, controls, _HEALTHY, 0, 0xFFFF, -1, -1, min(drop_rate, 10000), malformed & 0xFFFF,
-            0, 0, 0, 0).pack(self.endpoint.mav)
+            0, 0, 0, 0))
 
     def statustext_packet(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> bytes:
-        return self.endpoint.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]).pack(
-            self.endpoint.mav)
+        return pack(self.endpoint.mav,
+                    self.endpoint.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def _autopilot_version(self) -> bytes:
         zeros8 = [0] * 8
-        return self.endpoint.mav.autopilot_version_encode(
+        return pack(self.endpoint.mav, self.endpoint.mav.autopilot_version_encode(
             _CAPABILITIES, _software_version(), 0, 0, 0, zeros8, zeros8, zeros8, 0, 0, self.system_id,
-        ).pack(self.endpoint.mav)
+        ))
 
     def _message_interval(self, peer: Peer, msg_id: int) -> bytes:
         if msg_id not in self.streamed:
@@ -143,11 +143,11 @@ class VehicleServices:
         else:
             interval = self.interval_s(peer, msg_id)
             interval_us = -1 if interval == math.inf else round(interval * 1e6)
-        return self.endpoint.mav.message_interval_encode(msg_id, interval_us).pack(self.endpoint.mav)
+        return pack(self.endpoint.mav, self.endpoint.mav.message_interval_encode(msg_id, interval_us))
 
     def _param_value(self) -> bytes:
-        return self.endpoint.mav.param_value_encode(
-            PARAM_NAME, float(self.system_id), M.MAV_PARAM_TYPE_INT32, 1, 0).pack(self.endpoint.mav)
+        return pack(self.endpoint.mav, self.endpoint.mav.param_value_encode(
+            PARAM_NAME, float(self.system_id), M.MAV_PARAM_TYPE_INT32, 1, 0))
 
     def _one_message(self, msg_id: int, peer: Peer, time_s: float, param2: float) -> list[bytes] | None:
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
@@ -177,9 +177,9 @@ class VehicleServices:
             self._data_stream(message, peer)
             return []
         if msg_id == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
-            return [self.endpoint.mav.mission_count_encode(
+            return [pack(self.endpoint.mav, self.endpoint.mav.mission_count_encode(
                 message.get_srcSystem(), message.get_srcComponent(), 0, message.mission_type,
-            ).pack(self.endpoint.mav)]
+            ))]
         if msg_id == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
             return [self._param_value()]
         if msg_id == M.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
@@ -196,8 +196,8 @@ class VehicleServices:
             self.commands_accepted += 1
         else:
             self.commands_refused += 1
-        ack = self.endpoint.mav.command_ack_encode(
-            command, result, 0, 0, message.get_srcSystem(), message.get_srcComponent()).pack(self.endpoint.mav)
+        ack = pack(self.endpoint.mav, self.endpoint.mav.command_ack_encode(
+            command, result, 0, 0, message.get_srcSystem(), message.get_srcComponent()))
         return [ack, *(extra or [])]
 
     def _request(self, command: int, message: M.MAVLink_message, peer: Peer,
