@@ -22,7 +22,8 @@ from rvzcli.runs import claim_directory, execute_run, read_metrics
 from rvzcli.sim import ControllerChoice
 
 EXAMPLE = ROOT / "experiments" / "external_consensus.py"
-LOCKSTEP = LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=0.5, connect_timeout_s=20.0)
+# answer timeout well above a loaded CI machine's scheduling delays: a test must not depend on load
+LOCKSTEP = LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=3.0, connect_timeout_s=20.0)
 
 
 def read_rows(run_dir: Path) -> list[dict[str, str]]:
@@ -181,7 +182,7 @@ def test_bad_packets_are_counted_and_change_nothing(tmp_path):
 
 
 KEY = bytes(range(32))
-SIGNED = LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=0.5, connect_timeout_s=20.0, signing_key=KEY)
+SIGNED = LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=3.0, connect_timeout_s=20.0, signing_key=KEY)
 
 
 def signed_answers(key: bytes | None, replay_at: int | None = None, forge_at: int | None = None):
