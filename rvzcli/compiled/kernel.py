@@ -814,7 +814,12 @@ def check_clearance(S: np.ndarray, OBS: np.ndarray, MINC: np.ndarray) -> int:
                 dx, dy, dz = ax - ox, ay - oy, az - oz
             else:
                 dx, dy, dz = gx - ox, gy - oy, 0.0 - oz
-            c = python_norm(dx, dy, dz) - r  # math.dist
+            # math.dist, exactly as CPython; a plain square root (within 3 ulp of it) first rules out the
+            # common case, no new least clearance and no collision, without the exact norm's cost
+            lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
+            if lower >= MINC[who, i] and lower >= 0.0:
+                continue
+            c = python_norm(dx, dy, dz) - r
             if c < MINC[who, i]:
                 MINC[who, i] = c
             if c < 0.0 and hit < 0:
@@ -907,7 +912,7 @@ def run_ticks(k_start: int, k_end: int, P: np.ndarray, IP: np.ndarray, OBS: np.n
                 IS[IS_COLL_OBS] = hit // 2
                 IS[IS_COLL_WHO] = hit % 2
                 return k + 1
-            if python_hypot(ax - gx, ay - gy) < xy_tol and abs(az - landing_z) < z_tol:
+            if abs(az - landing_z) < z_tol and python_hypot(ax - gx, ay - gy) < xy_tol:  # cheap test first
                 IS[IS_TERM] = TERM_LANDED
                 S[S_LANDING_T] = t
                 return k + 1
