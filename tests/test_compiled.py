@@ -147,6 +147,9 @@ def test_kernel_norms_geodetic_conversion_and_global_position_int_fields_equal_t
         v = [rng.uniform(-1.0, 1.0) * 10.0 ** rng.randrange(-12, 4) for _ in range(3)]
         assert K.python_norm(*v) == math.dist(v, (0.0, 0.0, 0.0)) == math.hypot(*v), v
     assert math.isnan(K.python_norm(math.nan, 1.0, 0.0)) and K.python_norm(math.nan, -math.inf, 0.0) == math.inf
+    for e in range(-1024, 1023):  # the scale from the exponent bits is frexp's and ldexp's
+        for x in (math.ldexp(1.0, e), math.ldexp(1.7, e)):
+            assert K.frexp_scale(x) == math.ldexp(1.0, -math.frexp(x)[1]), x
     for _ in range(10):
         home = frames.Geodetic(rng.uniform(-80.0, 80.0), rng.uniform(-180.0, 180.0), rng.uniform(-50.0, 3000.0))
         P = _home_parameters(home)

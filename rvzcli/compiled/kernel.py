@@ -20,8 +20,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from llvmlite import ir
 from numba import njit
 from numba import types as nt
+from numba.extending import intrinsic
 
 # ---------------------------------------------------------------- float parameters (array P)
 P_DT, P_TICK = 0, 1
@@ -142,20 +144,48 @@ def round_half_even(x: float) -> int:
 # frames' constants, and math.degrees' factor (CPython multiplies by 180 / pi)
 WGS84_A_M, WGS84_E2 = 6378137.0, (1.0 / 298.257223563) * (2.0 - 1.0 / 298.257223563)
 RAD_TO_DEG = 180.0 / math.pi
-SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp's split of a double into two 26-bit halves
+
+
+@intrinsic
+def fused_multiply_add(typingctx, x, y, z):
+    """x * y + z with one rounding (LLVM's fma: the CPU's instruction, or libm's fma without one)."""
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fma = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(fma, args)
+    return nt.float64(nt.float64, nt.float64, nt.float64), codegen
+
+
+@intrinsic
+def _float_bits(typingctx, x):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return nt.int64(nt.float64), codegen
+
+
+@intrinsic
+def _bits_float(typingctx, bits):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return nt.float64(nt.int64), codegen
 
 
 @njit(nt.UniTuple(f8, 2)(f8, f8), cache=True)
 def exact_product(x: float, y: float) -> tuple[float, float]:
-    """x * y and its rounding error, exactly (Dekker's product; CPython's dl_mul)."""
+    """x * y and its rounding error, exactly (CPython's dl_mul; the same numbers as Dekker's product)."""
     z = x * y
-    c = SPLITTER * x
-    xh = c - (c - x)
-    xl = x - xh
-    c = SPLITTER * y
-    yh = c - (c - y)
-    yl = y - yh
-    return z, xl * yl - (((z - xh * yh) - xl * yh) - xh * yl)  # Shewchuk's Two_Product_Tail
+    return z, fused_multiply_add(x, y, -z)
+
+
+@njit(f8(f8), cache=True)
+def frexp_scale(big: float) -> float:
+    """ldexp(1.0, -e) for e = frexp(big)[1] (big > 0 finite): from the exponent bits where that is
+    a normal number, else by frexp and ldexp."""
+    biased = (_float_bits(big) >> 52) & 0x7FF
+    if 1 <= biased <= 2044:  # big = 0.1f * 2**(biased - 1022): the scale's biased exponent is 2045 - biased
+        return _bits_float((2045 - biased) << 52)
+    _, max_e = math.frexp(big)
+    return math.ldexp(1.0, -max_e)
 
 
 DBL_MIN = 2.2250738585072014e-308  # the least normal double
@@ -164,8 +194,7 @@ DBL_MIN = 2.2250738585072014e-308  # the least normal double
 @njit(f8(f8, f8, f8, f8), cache=True)
 def _scaled_norm(a: float, b: float, c: float, big: float) -> float:
     """CPython's vector_norm for finite a, b, c >= 0 whose largest, big, is normal and non-zero."""
-    _, max_e = math.frexp(big)
-    scale = math.ldexp(1.0, -max_e)
+    scale = frexp_scale(big)
     csum, frac1, frac2 = 1.0, 0.0, 0.0
     for v in (a, b, c):
         hi, lo = exact_product(v * scale, v * scale)  # lossless scaling and squaring
