@@ -199,6 +199,9 @@ class LiveTransport:
         resend_at = now + FIRST_ANSWER_RESEND_S
         while not waiting <= self._answered:
             now = self.clock()
+            if first and waiting <= self._answered_ever:  # every controller is there: the usual wait from now
+                first = False
+                deadline = min(deadline, now + self.options.answer_timeout_s)
             if now >= deadline:
                 self.unanswered_ticks += 1
                 self._silent |= waiting - self._answered
@@ -229,9 +232,17 @@ class LiveTransport:
             self.link.inject([packet], t)
             return
         self.peer_systems.add(message.get_srcSystem())
+        endpoint = None
         if message.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            self._note_setpoint(message)
+            endpoint = self._note_setpoint(message)
+        obeyed_before = endpoint.setpoints_accepted if endpoint is not None else 0
         self.link.inject([packet], t)
+        if endpoint is not None and endpoint.setpoints_accepted > obeyed_before:
+            # Only a setpoint the vehicle obeyed answers a tick: a refused one (unsigned, stamped ahead, ...)
+            # must not let lock-step move on while the rest of the controller's answer is still in flight.
+            self._silent.discard(message.target_system)
+            if message.time_boot_ms == time_boot_ms(self._now_s):
+                self._answered.add(message.target_system)
         for svc in self.services.values():
             if svc.addressed(message):
                 responses = svc.answer(message, peer, t)
@@ -240,18 +251,18 @@ class LiveTransport:
                     for response in responses:
                         self.port.send(response, peer)
 
-    def _note_setpoint(self, message: mavlink2.MAVLink_message) -> None:
+    def _note_setpoint(self, message: mavlink2.MAVLink_message) -> VehicleEndpoint | None:
+        """The vehicle a setpoint from one of its controllers is for (None: unknown target or source)."""
         target = message.target_system
         endpoint = self.vehicles.get(target)
         if endpoint is None:
             self.setpoints_unknown_target += 1
-            return
+            return None
         sources = endpoint.allowed_sources
         if sources is None or message.get_srcSystem() in sources:
-            self._answered_ever.add(target)
-            self._silent.discard(target)
-            if message.time_boot_ms == time_boot_ms(self._now_s):
-                self._answered.add(target)
+            self._answered_ever.add(target)  # the controller is there (whether or not the vehicle obeys it)
+            return endpoint
+        return None
 
     # ------------------------------------------------------------------------------- the end
 

@@ -166,7 +166,9 @@ def test_bad_packets_are_counted_and_change_nothing(tmp_path):
         run.join()
         results[name] = (read_rows(run.run_dir), read_metrics(run.run_dir))
     (clean_rows, clean), (dirty_rows, dirty) = results["clean"], results["dirty"]
-    assert dirty_rows == clean_rows  # nothing bad reached a plant
+    # nothing bad reached a plant (a tick is answered only by a setpoint the vehicle obeyed, so the refused
+    # ones in the same burst cannot let the run move on early)
+    assert dirty_rows == clean_rows
     assert dirty["link_malformed"] == "4"
     assert dirty["setpoints_to_unknown_system"] == "1"
     expected = {"non_finite_value": 1, "unsupported_frame": 1, "unknown_source": 1,
@@ -226,8 +228,12 @@ def test_without_the_key_every_setpoint_is_refused_and_the_vehicles_hold(tmp_pat
     m = read_metrics(run.run_dir)
     ticks = len(read_rows(run.run_dir))
     assert result.setpoints_accepted == 0
-    assert m["setpoints_refused_uav_unsigned"] == m["setpoints_refused_ugv_unsigned"] == str(ticks)
-    assert m["lockstep_unanswered_ticks"] == "0"  # a refused answer is still an answer: no waiting
+    # A refused setpoint is not an answer: the first tick waits once (--answer-timeout) for one the vehicle
+    # obeys, then the controller counts as silent and the run goes on without waiting for it; how many of
+    # its (refused) setpoints arrive before the run ends then depends on the machine, so only bounds are fixed.
+    for name in ("uav", "ugv"):
+        assert 1 <= int(m[f"setpoints_refused_{name}_unsigned"]) <= ticks
+    assert m["lockstep_unanswered_ticks"] == "1"
     assert float(m["lost_link_first_s_uav"]) == pytest.approx(exp.link.lost_link_timeout_s)
     rows = read_rows(run.run_dir)
     assert {r["ugv_x_m"] for r in rows} == {repr(0.0)}  # never moved

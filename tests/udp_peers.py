@@ -48,6 +48,17 @@ class Peer:
     def __init__(self, server: tuple[str, int]) -> None:
         self.server = server
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # A large receive buffer: this peer is a Python thread sharing the GIL with the run it talks to,
+        # and an unpaced run can send faster than it reads; on the default ~200 KB buffer the kernel
+        # then drops datagrams, which the tests would misread as rvz's behaviour.
+        for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+            if option is None:
+                continue
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, option, 16 * 1024 * 1024)
+                break
+            except OSError:
+                continue
         self.sock.bind((LOOPBACK, 0))
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
