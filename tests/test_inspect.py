@@ -6,8 +6,6 @@ import json
 import os
 import random
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -15,7 +13,7 @@ from pymavlink import mavutil
 from typer.testing import CliRunner
 
 from rvzcli.cli import app
-from rvzcli.telemetry.logread import TlogReader
+from rvzcli.telemetry.logread import TlogReader, mavutil_state
 
 runner = CliRunner()
 MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER, MAV_TYPE_ONBOARD_CONTROLLER = 1, 2, 10, 18
@@ -201,23 +199,9 @@ def test_missing_file_and_directory_are_refused_in_one_line(tmp_path):
 # ------------------------------------------------------------------------- logs not written by rvz
 
 
-@contextmanager
-def mavutil_protocol(version: int) -> Iterator[None]:
+def mavutil_protocol(version: int):
     """Put mavutil's process-wide protocol (env MAVLINK20) and dialect where a test wants them."""
-    saved_env, saved = os.environ.get("MAVLINK20"), (mavutil.mavlink, mavutil.current_dialect)
-    if version == 2:
-        os.environ["MAVLINK20"] = "1"
-    else:
-        os.environ.pop("MAVLINK20", None)
-    mavutil.set_dialect("common")
-    try:
-        yield
-    finally:
-        if saved_env is None:
-            os.environ.pop("MAVLINK20", None)
-        else:
-            os.environ["MAVLINK20"] = saved_env
-        mavutil.mavlink, mavutil.current_dialect = saved
+    return mavutil_state(mavlink2=version == 2, dialect="common")
 
 
 def log_a_mavutil_session(path: Path, version: int, heartbeats: int, attitudes_per_heartbeat: int) -> None:

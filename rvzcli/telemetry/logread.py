@@ -100,10 +100,20 @@ class ReadAccount:
 @contextmanager
 def mavutil_reading_state() -> Iterator[None]:
     """Set mavutil's process-wide protocol and dialect for reading any tlog; restore them after."""
+    with mavutil_state(mavlink2=True, dialect=DIALECT):
+        yield
+
+
+@contextmanager
+def mavutil_state(mavlink2: bool, dialect: str) -> Iterator[None]:
+    """mavutil's process-wide protocol (env MAVLINK20) and dialect set as given, restored afterwards."""
     saved_env = os.environ.get("MAVLINK20")
     saved_module, saved_dialect = mavutil.mavlink, mavutil.current_dialect
-    os.environ["MAVLINK20"] = "1"
-    mavutil.set_dialect(DIALECT)
+    if mavlink2:
+        os.environ["MAVLINK20"] = "1"
+    else:
+        os.environ.pop("MAVLINK20", None)
+    mavutil.set_dialect(dialect)
     try:
         yield
     finally:
