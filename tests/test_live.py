@@ -208,11 +208,14 @@ def test_serve_with_signing_shows_the_refused_unsigned_setpoints_in_its_summary(
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
     ticks = round(12.0 * 50)
-    assert f"0 / 0 / {ticks}" in text, result.output  # obeyed / late / refused
-    assert f"unsigned {ticks}" in text
-    assert "1 hold(s)" in text and "first at 1.00 s" in text
+    # A refused setpoint does not answer a tick: lock-step waits once, then goes on without the controller,
+    # so how many of its setpoints arrive (all refused) before the run ends depends on the machine.
     metrics = read_metrics(out)
-    assert metrics["setpoints_refused_ugv_unsigned"] == str(ticks)
+    refused = int(metrics["setpoints_refused_ugv_unsigned"])
+    assert 1 <= refused <= ticks
+    assert f"0 / 0 / {refused}" in text, result.output  # obeyed / late / refused, as in metrics.csv
+    assert f"unsigned {refused}" in text
+    assert "1 hold(s)" in text and "first at 1.00 s" in text
     assert metrics["setpoints_accepted"] == "0"
 
 
