@@ -210,16 +210,19 @@ SECTIONS = ("experiment", "sim", "link", "uav", "ugv", "rendezvous", "obstacles"
             "consensus", "joint", "descent", "home")
 
 
+def read_experiment_text(path: Path) -> str:
+    """An experiment file's text; a missing or unreadable file is one ExperimentError line."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ExperimentError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ExperimentError(f"{path}: cannot read: {exc}") from None
+
+
 def load_experiment(path: Path) -> Experiment:
     """Read and validate an experiment file."""
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ExperimentError(f"{source}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ExperimentError(f"{source}: cannot read: {exc}") from None
-    return parse_experiment(text, source)
+    return parse_experiment(read_experiment_text(path), str(path))
 
 
 def parse_experiment(text: str, source: str = "<string>") -> Experiment:

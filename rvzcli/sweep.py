@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from rvzcli.errors import RvzError
-from rvzcli.experiment import Experiment, apply_overrides, load_raw, parse_experiment_data
+from rvzcli.experiment import Experiment, apply_overrides, load_raw, parse_experiment_data, read_experiment_text
 from rvzcli.metrics import RunMetrics, Termination
 from rvzcli.runs import INCOMPLETE, _fmt, claim_directory, execute_run
 from rvzcli.sim import ControllerChoice, simulate
@@ -257,12 +257,7 @@ def build_plan(experiment_path: Path, points: Sequence[Mapping[str, Any]],
                controllers: Sequence[ControllerChoice], keep_tlogs: bool = False,
                description: str = "") -> SweepPlan:
     """Every point under every controller; point-major order (run 0..N-1)."""
-    try:
-        text = experiment_path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SweepError(f"{experiment_path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(f"{experiment_path}: cannot read: {exc}") from None
+    text = read_experiment_text(experiment_path)
     unique = list(dict.fromkeys(controllers))
     runs = tuple(RunSpec(i, c, dict(p)) for i, (p, c) in enumerate(itertools.product(points, unique)))
     return SweepPlan(text, str(experiment_path), runs, keep_tlogs, description)
