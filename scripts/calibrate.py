@@ -21,9 +21,9 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from rvzcli.avoidance import Obstacle
-from rvzcli.experiment import Experiment, load_experiment
-from rvzcli.sim import ControllerChoice, simulate
+from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.control.avoidance import Obstacle
+from rvzcli.engine.loop import ControllerChoice, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 

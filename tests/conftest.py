@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from rvzcli.experiment import Experiment, load_experiment
-from rvzcli.runs import claim_directory, execute_run
-from rvzcli.sim import ControllerChoice, RunResult, simulate
+from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.engine.loop import ControllerChoice, RunResult, simulate
+from rvzcli.studies.runs import claim_directory, execute_run
 
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENTS = ROOT / "experiments"

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rvzcli.avoidance import AvoidanceParams, Clearance, Obstacle, clearance, virtual_force
+from rvzcli.control.avoidance import AvoidanceParams, Clearance, Obstacle, clearance, virtual_force
 
 OBSTACLE = Obstacle((1.0, 2.0, 0.0), 0.2)
 PAPER = AvoidanceParams(0.03, 1.0, Clearance.PAPER)

@@ -7,9 +7,9 @@ import re
 from typer.testing import CliRunner
 
 from conftest import scenario, shortened
-from rvzcli.bench import profile_breakdown, sweep_cases
 from rvzcli.cli import app
-from rvzcli.sim import ControllerChoice, Engine
+from rvzcli.engine.loop import ControllerChoice, Engine
+from rvzcli.studies.bench import profile_breakdown, sweep_cases
 
 runner = CliRunner()
 

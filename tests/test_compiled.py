@@ -15,12 +15,13 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest import scenario, shortened
-from rvzcli.compiled import engine
-from rvzcli.compiled.engine import CompiledEngineWarning, MemoryTlog
-from rvzcli.errors import RvzError
-from rvzcli.link import endpoints, frames
-from rvzcli.signals import Telemetry
-from rvzcli.sim import ControllerChoice, Engine, simulate
+from rvzcli.core import frames
+from rvzcli.core.errors import RvzError
+from rvzcli.core.signals import Telemetry
+from rvzcli.engine import compiled as engine
+from rvzcli.engine.compiled import CompiledEngineWarning, MemoryTlog
+from rvzcli.engine.loop import ControllerChoice, Engine, simulate
+from rvzcli.link import endpoints
 
 K = engine._kernel()  # the tests of this file need numba; the fallback tests below simulate its absence
 RUNS = [(n, c) for n in (1, 2) for c in ControllerChoice]

@@ -11,11 +11,10 @@ import pytest
 import scipy.linalg
 
 from conftest import EXPERIMENTS, scenario
-from rvzcli.control.consensus import ConsensusGains
-from rvzcli.control.joint import JOINT_A, JOINT_B
-from rvzcli.design.files import write_keys
-from rvzcli.design.joint import JointDesignError, design_joint, parse_weights
-from rvzcli.design.poles import (
+from rvzcli.analysis.files import write_keys
+from rvzcli.analysis.joint_design import JointDesignError, design_joint, parse_weights
+from rvzcli.analysis.linear import consensus_loop, joint_loop
+from rvzcli.analysis.poles import (
     PoleInfo,
     PolePlacementError,
     consensus_poles,
@@ -23,10 +22,11 @@ from rvzcli.design.poles import (
     place_consensus_poles,
     poles_text,
 )
-from rvzcli.design.stability import BARELY_STABLE_RATE_1_S, Verdict, run_warning, stability_report
-from rvzcli.experiment import ExperimentError, load_experiment
-from rvzcli.linear import consensus_loop, joint_loop
-from rvzcli.sim import ControllerChoice
+from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, Verdict, run_warning, stability_report
+from rvzcli.config.experiment import ExperimentError, load_experiment
+from rvzcli.control.consensus import ConsensusGains
+from rvzcli.control.joint import JOINT_A, JOINT_B
+from rvzcli.engine.loop import ControllerChoice
 
 PAPER = ConsensusGains(0.03, 0.034, 0.04, 0.2)
 # The roots of eq. (23) with the paper's gains, as printed to 5 significant digits.

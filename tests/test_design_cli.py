@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from conftest import EXPERIMENTS
 from rvzcli.cli import app
-from rvzcli.experiment import load_experiment
+from rvzcli.config.experiment import load_experiment
 
 runner = CliRunner()
 PAPER_POLES = "-0.11717+0.17922j,-0.11717-0.17922j,-0.029663"

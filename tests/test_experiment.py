@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 
 from conftest import EXPERIMENTS
 from rvzcli.cli import app
-from rvzcli.experiment import ExperimentError, load_experiment, parse_experiment, to_toml
-from rvzcli.link.frames import Geodetic
+from rvzcli.config.experiment import ExperimentError, load_experiment, parse_experiment, to_toml
+from rvzcli.core.frames import Geodetic
 
 SCENARIO1 = (EXPERIMENTS / "scenario1.toml").read_text()
 

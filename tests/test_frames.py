@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from rvzcli.link import frames
+from rvzcli.core import frames
 
 HOME = frames.Geodetic(47.397742, 8.545594, 488.0)
 

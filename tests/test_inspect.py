@@ -13,7 +13,7 @@ from pymavlink import mavutil
 from typer.testing import CliRunner
 
 from rvzcli.cli import app
-from rvzcli.telemetry.logread import TlogReader, mavutil_state
+from rvzcli.reporting.logread import TlogReader, mavutil_state
 
 runner = CliRunner()
 MAV_TYPE_FIXED_WING, MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER, MAV_TYPE_ONBOARD_CONTROLLER = 1, 2, 10, 18

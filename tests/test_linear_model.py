@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import scenario
-from rvzcli.linear import consensus_loop, initial_axes, linear_efforts
-from rvzcli.sim import ControllerChoice, simulate
+from rvzcli.analysis.linear import consensus_loop, initial_axes, linear_efforts
+from rvzcli.engine.loop import ControllerChoice, simulate
 
 PAPER_GAINS = (0.03, 0.034, 0.04, 0.2)
 

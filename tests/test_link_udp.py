@@ -12,12 +12,12 @@ from pymavlink.dialects.v20 import common as M
 from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, encoder, setpoint
 
 from conftest import EXPERIMENTS, scenario
-from rvzcli.experiment import ExperimentError, parse_experiment
+from rvzcli.config.experiment import ExperimentError, parse_experiment
+from rvzcli.engine.loop import ExternalController, build_participants
 from rvzcli.link.bus import Link
 from rvzcli.link.endpoints import REFUSAL_REASONS
 from rvzcli.link.signing import SignatureCheck, SigningKeyError, load_signing_key
-from rvzcli.link.udp import Direction, Framer, LinkAddress, LinkAddressError, UdpPort, parse_link_address
-from rvzcli.sim import ExternalController, build_participants
+from rvzcli.live.udp import Direction, Framer, LinkAddress, LinkAddressError, UdpPort, parse_link_address
 
 KEY = hashlib.sha256(b"test key").digest()
 

@@ -16,9 +16,9 @@ from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, ScriptedController, encoder,
 
 from conftest import scenario, shortened
 from rvzcli.cli import app
-from rvzcli.live import LiveOptions, Pacing
-from rvzcli.runs import read_metrics
-from rvzcli.sim import ControllerChoice, simulate
+from rvzcli.engine.loop import ControllerChoice, simulate
+from rvzcli.live.transport import LiveOptions, Pacing
+from rvzcli.studies.runs import read_metrics
 
 runner = CliRunner()
 GCS = 255

@@ -6,11 +6,11 @@ import math
 
 import pytest
 
+from rvzcli.core.signals import Setpoint, SetpointKind
 from rvzcli.models import quadrotor as quad
 from rvzcli.models import skid_steer as ss
 from rvzcli.onboard.uav_autopilot import AttitudeGains, QuadrotorVehicle
 from rvzcli.onboard.ugv_autopilot import SkidSteerVehicle, autopilot_inputs
-from rvzcli.signals import Setpoint, SetpointKind
 
 QUAD = quad.QuadrotorParams(0.65, 7.5e-3, 7.5e-3, 1.3e-2, 0.23, 9.81)
 GAINS = AttitudeGains(100.0, 20.0, 25.0, 10.0)

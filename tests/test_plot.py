@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from rvzcli.avoidance import Clearance, Obstacle
 from rvzcli.cli import app
-from rvzcli.runs import read_metrics
-from rvzcli.telemetry.plot import (
+from rvzcli.control.avoidance import Clearance, Obstacle
+from rvzcli.reporting.plot import (
     FIGURES,
     LoadedRun,
     PlotFormat,
@@ -28,6 +27,7 @@ from rvzcli.telemetry.plot import (
     save_figure,
     trajectories_figure,
 )
+from rvzcli.studies.runs import read_metrics
 
 runner = CliRunner()
 DURATION_S = 70.0  # past the descent start (about 60 s) and both obstacle encounters

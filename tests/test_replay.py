@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rvzcli.cli import app
-from rvzcli.telemetry.replay import parse_target, replay
+from rvzcli.reporting.replay import parse_target, replay
 
 runner = CliRunner()
 TIMEOUT_S = 20.0
@@ -105,7 +105,7 @@ def test_ctrl_c_stops_the_replay_cleanly(short_tlog, monkeypatch):
             raise KeyboardInterrupt
         real_sleep(min(seconds, 0.001))
 
-    monkeypatch.setattr("rvzcli.telemetry.replay.time.sleep", interrupting_sleep)
+    monkeypatch.setattr("rvzcli.reporting.replay.time.sleep", interrupting_sleep)
     result = runner.invoke(app, ["replay", str(short_tlog), "--to", f"udpout:127.0.0.1:{peer.port}"],
                            catch_exceptions=False)
     monkeypatch.undo()

@@ -7,8 +7,8 @@ import dataclasses
 import pytest
 
 from conftest import scenario
-from rvzcli.metrics import Termination
-from rvzcli.sim import ControllerChoice, simulate
+from rvzcli.engine.loop import ControllerChoice, simulate
+from rvzcli.engine.metrics import Termination
 
 RUNS = [(n, c.value) for n in (1, 2) for c in ControllerChoice]
 

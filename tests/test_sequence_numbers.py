@@ -11,10 +11,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest import scenario, shortened
-from rvzcli.compiled.engine import MemoryTlog
+from rvzcli.engine.compiled import MemoryTlog
+from rvzcli.engine.loop import ControllerChoice, Engine, simulate
 from rvzcli.link import endpoints
-from rvzcli.sim import ControllerChoice, Engine, simulate
-from rvzcli.telemetry.logread import TlogReader
+from rvzcli.reporting.logread import TlogReader
 
 
 def _sequences(tlog: bytes, tmp_path: Path) -> dict[tuple[int, int], list[int]]:

@@ -15,11 +15,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, ScriptedController, encoder, setpoint, start_run
 
 from conftest import EXPERIMENTS, ROOT, scenario, shortened
-from rvzcli.experiment import load_experiment
+from rvzcli.config.experiment import load_experiment
+from rvzcli.engine.loop import ControllerChoice
 from rvzcli.link.signing import load_signing_key
-from rvzcli.live import LiveOptions, Pacing
-from rvzcli.runs import claim_directory, execute_run, read_metrics
-from rvzcli.sim import ControllerChoice
+from rvzcli.live.transport import LiveOptions, Pacing
+from rvzcli.studies.runs import claim_directory, execute_run, read_metrics
 
 EXAMPLE = ROOT / "experiments" / "external_consensus.py"
 # answer timeout well above a loaded CI machine's scheduling delays: a test must not depend on load

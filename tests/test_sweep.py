@@ -13,10 +13,10 @@ from typer.testing import CliRunner
 
 from conftest import EXPERIMENTS
 from rvzcli.cli import app
-from rvzcli.experiment import ExperimentError, apply_overrides, load_raw, parse_experiment_data
-from rvzcli.runs import INCOMPLETE, read_metrics
-from rvzcli.sim import ControllerChoice, simulate
-from rvzcli.sweep import (
+from rvzcli.config.experiment import ExperimentError, apply_overrides, load_raw, parse_experiment_data
+from rvzcli.engine.loop import ControllerChoice, simulate
+from rvzcli.studies.runs import INCOMPLETE, read_metrics
+from rvzcli.studies.sweep import (
     PLAN_FILE,
     TABLE_FILE,
     Sweep,

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from conftest import scenario, shortened
-from rvzcli.link import frames
+from rvzcli.core import frames
+from rvzcli.engine.loop import ControllerChoice, build_participants
 from rvzcli.link.bus import Link
 from rvzcli.link.endpoints import ControllerEndpoint
-from rvzcli.runs import claim_directory, execute_run
-from rvzcli.sim import ControllerChoice, build_participants
+from rvzcli.studies.runs import claim_directory, execute_run
 
 MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER, MAV_TYPE_ONBOARD_CONTROLLER = 2, 10, 18
 
@@ -257,7 +257,7 @@ def test_interrupted_run_leaves_a_parsable_tlog_and_an_incomplete_marker(tmp_pat
         if t > 5.0:
             raise KeyboardInterrupt
 
-    import rvzcli.runs as runs
+    import rvzcli.studies.runs as runs
 
     with pytest.raises(KeyboardInterrupt):
         runs.execute_run(exp, ControllerChoice.JOINT, run_dir, interrupt)

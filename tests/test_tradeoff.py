@@ -14,12 +14,12 @@ import pytest
 from typer.testing import CliRunner
 
 from conftest import scenario
+from rvzcli.analysis.poles import PoleInfo, consensus_poles
 from rvzcli.cli import app
 from rvzcli.control.consensus import ConsensusGains
-from rvzcli.design.poles import PoleInfo, consensus_poles
-from rvzcli.sim import ControllerChoice
-from rvzcli.sweep import PLAN_FILE, TABLE_FILE
-from rvzcli.tradeoff import (
+from rvzcli.engine.loop import ControllerChoice
+from rvzcli.studies.sweep import PLAN_FILE, TABLE_FILE
+from rvzcli.studies.tradeoff import (
     PAPER_CONSENSUS_GAINS,
     TRADEOFF_FIGURE,
     TRADEOFF_TABLE,

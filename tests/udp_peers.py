@@ -12,11 +12,11 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from rvzcli.experiment import Experiment
-from rvzcli.link.udp import Direction, LinkAddress, UdpPort
-from rvzcli.live import LiveOptions, LiveTransport
-from rvzcli.runs import claim_directory, execute_run
-from rvzcli.sim import ControllerChoice, ExternalController, RunResult
+from rvzcli.config.experiment import Experiment
+from rvzcli.engine.loop import ControllerChoice, ExternalController, RunResult
+from rvzcli.live.transport import LiveOptions, LiveTransport
+from rvzcli.live.udp import Direction, LinkAddress, UdpPort
+from rvzcli.studies.runs import claim_directory, execute_run
 
 LOOPBACK = "127.0.0.1"
 UAV, UGV, UAV_CTRL, UGV_CTRL = 1, 2, 101, 102

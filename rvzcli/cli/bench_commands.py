@@ -6,9 +6,9 @@ from typing import Annotated
 
 import typer
 
-from rvzcli.bench import format_report, run_benchmark
 from rvzcli.cli.common import console, err_console, user_errors
-from rvzcli.sim import Engine
+from rvzcli.engine.loop import Engine
+from rvzcli.studies.bench import format_report, run_benchmark
 
 
 def bench_command(

@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from rvzcli.errors import RvzError
+from rvzcli.core.errors import RvzError
 
 console = Console(highlight=False)
 err_console = Console(stderr=True, highlight=False)

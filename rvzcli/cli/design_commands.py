@@ -8,13 +8,13 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
+from rvzcli.analysis.files import write_keys
+from rvzcli.analysis.joint_design import design_joint, parse_weights
+from rvzcli.analysis.poles import consensus_poles, format_pole, parse_poles, place_consensus_poles
+from rvzcli.analysis.report import consensus_gain_table, joint_gain_table, pole_table, verdict_text
+from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, stability_report
 from rvzcli.cli.common import console, user_errors
-from rvzcli.design.files import write_keys
-from rvzcli.design.joint import design_joint, parse_weights
-from rvzcli.design.poles import consensus_poles, format_pole, parse_poles, place_consensus_poles
-from rvzcli.design.report import consensus_gain_table, joint_gain_table, pole_table, verdict_text
-from rvzcli.design.stability import BARELY_STABLE_RATE_1_S, stability_report
-from rvzcli.experiment import load_experiment
+from rvzcli.config.experiment import load_experiment
 
 tune_app = typer.Typer(help="Design controller gains: pole placement for the consensus controllers, "
                             "LQR for the joint controller.", no_args_is_help=True)

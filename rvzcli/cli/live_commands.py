@@ -11,14 +11,14 @@ from rich.table import Table
 
 from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
 from rvzcli.cli.run_commands import resolve_experiment
-from rvzcli.errors import RvzError
-from rvzcli.experiment import Experiment
+from rvzcli.config.experiment import Experiment
+from rvzcli.core.errors import RvzError
+from rvzcli.engine.loop import ControllerChoice, ExternalController, RunResult
 from rvzcli.link.signing import load_signing_key
-from rvzcli.link.udp import Direction, UdpPort, parse_link_address
-from rvzcli.live import LiveOptions, LiveTransport, Pacing
-from rvzcli.report import run_summary
-from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
-from rvzcli.sim import ControllerChoice, ExternalController, RunResult
+from rvzcli.live.transport import LiveOptions, LiveTransport, Pacing
+from rvzcli.live.udp import Direction, UdpPort, parse_link_address
+from rvzcli.reporting.tables import run_summary
+from rvzcli.studies.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
 
 DEFAULT_SERVE_LINK = "udpin:127.0.0.1:14555"
 

@@ -9,16 +9,16 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
+from rvzcli.analysis.stability import run_warning
 from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
-from rvzcli.compare import run_comparison
-from rvzcli.design.stability import run_warning
-from rvzcli.errors import RvzError
-from rvzcli.experiment import Experiment, load_experiment
-from rvzcli.report import comparison_table, run_summary
-from rvzcli.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
-from rvzcli.scenarios import scenario_path
-from rvzcli.sim import ControllerChoice
-from rvzcli.telemetry.plot import write_comparison_plots
+from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.config.scenarios import scenario_path
+from rvzcli.core.errors import RvzError
+from rvzcli.engine.loop import ControllerChoice
+from rvzcli.reporting.plot import write_comparison_plots
+from rvzcli.reporting.tables import comparison_table, run_summary
+from rvzcli.studies.compare import run_comparison
+from rvzcli.studies.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
 
 
 class ObstacleSet(StrEnum):

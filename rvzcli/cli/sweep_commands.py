@@ -22,11 +22,11 @@ from rich.progress import (
 from rich.text import Text
 
 from rvzcli.cli.common import EXIT_INTERRUPTED, ForceOption, QuietOption, console, err_console, fail, user_errors
-from rvzcli.experiment import load_experiment
-from rvzcli.runs import DEFAULT_ROOT, fresh_directory
-from rvzcli.scenarios import scenario_path
-from rvzcli.sim import ControllerChoice
-from rvzcli.sweep import (
+from rvzcli.config.experiment import load_experiment
+from rvzcli.config.scenarios import scenario_path
+from rvzcli.engine.loop import ControllerChoice
+from rvzcli.studies.runs import DEFAULT_ROOT, fresh_directory
+from rvzcli.studies.sweep import (
     Backend,
     Sweep,
     SweepError,
@@ -40,8 +40,8 @@ from rvzcli.sweep import (
     read_table,
     sample_points,
 )
-from rvzcli.sweep_report import sweep_summary, tradeoff_findings, tradeoff_tables
-from rvzcli.tradeoff import (
+from rvzcli.studies.sweep_report import sweep_summary, tradeoff_findings, tradeoff_tables
+from rvzcli.studies.tradeoff import (
     DEFAULT_CONSENSUS,
     DEFAULT_JOINT,
     ConsensusFamily,

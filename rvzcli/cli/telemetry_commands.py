@@ -10,9 +10,9 @@ import typer
 from rich.markup import escape
 
 from rvzcli.cli.common import EXIT_INTERRUPTED, console, err_console, user_errors
-from rvzcli.telemetry.inspect import summarize_tlog, summary_renderable, summary_to_json
-from rvzcli.telemetry.plot import PlotFormat, plot_run
-from rvzcli.telemetry.replay import DEFAULT_TARGET, check_speed, parse_target, replay
+from rvzcli.reporting.inspect import summarize_tlog, summary_renderable, summary_to_json
+from rvzcli.reporting.plot import PlotFormat, plot_run
+from rvzcli.reporting.replay import DEFAULT_TARGET, check_speed, parse_target, replay
 
 
 def _warn(lines: list[str]) -> None:

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from rvzcli.control.base import Command, UavChannel, UgvChannel
-from rvzcli.signals import Telemetry
+from rvzcli.core.signals import Telemetry
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rvzcli.signals import Telemetry
+from rvzcli.core.signals import Telemetry
 
 
 @dataclass(frozen=True, slots=True)

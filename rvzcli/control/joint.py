@@ -15,7 +15,7 @@ import numpy as np
 import scipy.linalg
 
 from rvzcli.control.base import Command, UavChannel, UgvChannel
-from rvzcli.signals import Telemetry
+from rvzcli.core.signals import Telemetry
 
 JOINT_A = np.array([[0.0, 1.0], [0.0, 0.0]])
 JOINT_B = np.array([[-1.0, 0.0], [0.0, 1.0]])

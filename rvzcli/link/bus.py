@@ -4,7 +4,7 @@ Every packet is timestamped with simulated time, written to the tlog, decoded on
 (CRC checked) and handed to every endpoint but its sender that reads its message type (as on a
 shared radio link). Endpoints filter by target themselves, as real MAVLink nodes do.
 
-The seam to the world outside the process (rvzcli.live): an optional `tap` sees every packet an
+The seam to the world outside the process (rvzcli.live.transport): an optional `tap` sees every packet an
 attached endpoint transmits, and `inject` carries packets that came from (or go only to) a peer
 beyond the process: logged and delivered like the rest, but not handed back to the tap.
 """

@@ -19,9 +19,9 @@ from collections.abc import Callable, Iterable
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.control.base import Command, Controller
-from rvzcli.link import frames
+from rvzcli.core import frames
+from rvzcli.core.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 from rvzcli.onboard.vehicle import Vehicle
-from rvzcli.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 
 # type_mask bits set mean "ignore": the UAV takes afx/afy/afz, the UGV vx/vy/vz (NOTES section 2).
 TYPE_MASK = {SetpointKind.ACCELERATION: 3135, SetpointKind.VELOCITY: 3527}

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from rvzcli.errors import RvzError
+from rvzcli.core.errors import RvzError
 
 SIGNATURE_BLOCK_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # 13
 _HEX_KEY = re.compile(r"[0-9a-fA-F]{64}")

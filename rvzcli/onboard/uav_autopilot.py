@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rvzcli.core.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 from rvzcli.models import quadrotor as quad
 from rvzcli.models.integrate import rk4_step
-from rvzcli.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 
 # Beyond this tilt the altitude linearisation loses authority; cap the commanded angles (and the
 # thrust divisor) so a wild setpoint cannot flip the vehicle. Far above anything the paper's gains ask.

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import math
 
+from rvzcli.core.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 from rvzcli.models import skid_steer as ss
 from rvzcli.models.integrate import rk4_step
-from rvzcli.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 
 
 def autopilot_inputs(heading_rad: float, velocity: Vec3, x0_m: float) -> tuple[float, float]:

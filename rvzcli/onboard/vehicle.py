@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from rvzcli.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
+from rvzcli.core.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
 
 
 class Vehicle(Protocol):

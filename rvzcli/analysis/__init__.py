@@ -1,0 +1,1 @@
+"""Linear closed loops, pole placement, LQR design, stability reports."""

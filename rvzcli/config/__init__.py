@@ -1,0 +1,1 @@
+"""Experiment files: schema, parsing, writing back; the scenario files."""

@@ -1,0 +1,1 @@
+"""Value types, errors and frames: what every layer shares (imports nothing else of rvz)."""

@@ -1,0 +1,1 @@
+"""The one loop that owns time: per-vehicle state, ticks, metrics, termination."""

@@ -1,0 +1,140 @@
+"""Numbers from a run, measured on the true plant states (never on what crossed the link).
+
+Efforts follow eq. (24), u_T = integral over [0, T] of (u_x^2 + u_y^2) dt, with T the end of the run
+(the landing time when it lands). The integrand is the command each vehicle holds (zero-order hold
+between link ticks), integrated at the plant step. Two readings are kept because the paper does not
+say which it means: `effort_*_total` integrates the command actually applied, u_i + u_oa, which
+eq. (15) / (18) call "the total control input" (the reading rvz compares with Tables I-II), and
+`effort_*_controller` the controller's own term alone (u_i of eq. 16-17 / v_i of eq. 13-14).
+For the UAV only the horizontal (x, y) components enter, as eq. (24) is written.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+
+from rvzcli.control.avoidance import Obstacle
+from rvzcli.core.signals import Vec3
+
+
+class Termination(Enum):
+    """Why a run ended; the value is the message shown to the user."""
+
+    LANDED = "landed: the UAV is on the UGV within the landing tolerances"
+    TIME_LIMIT = "time limit: [sim] duration_s reached before landing"
+    COLLISION = "collision: a vehicle came within an obstacle's radius of its centre"
+    DIVERGED = "diverged: a state became non-finite or left [sim] divergence_distance_m"
+
+
+@dataclass(frozen=True, slots=True)
+class Metric:
+    name: str
+    value: float | str
+    unit: str
+    description: str
+
+
+@dataclass(slots=True)
+class RunMetrics:
+    termination: Termination
+    end_time_s: float
+    landing_time_s: float | None
+    descent_start_s: float | None
+    effort_ugv_controller: float
+    effort_ugv_total: float
+    effort_uav_controller: float
+    effort_uav_total: float
+    distance_ugv_m: float
+    distance_uav_m: float
+    final_uav_to_rendezvous_m: float
+    final_ugv_to_rendezvous_m: float
+    final_separation_m: float
+    final_uav_altitude_m: float
+    min_clearance_uav_m: tuple[float, ...]
+    min_clearance_ugv_m: tuple[float, ...]
+    collision: str | None = None
+
+    def rows(self) -> list[Metric]:
+        nan = math.nan
+        rows = [
+            Metric("termination", self.termination.name.lower(), "", self.termination.value),
+            Metric("end_time_s", self.end_time_s, "s", "simulated time when the run ended"),
+            Metric("landing_time_s", self.landing_time_s if self.landing_time_s is not None else nan,
+                   "s", "first time the horizontal UAV-UGV error and the altitude error are within "
+                   "the landing tolerances (NaN: did not land)"),
+            Metric("descent_start_s", self.descent_start_s if self.descent_start_s is not None else nan,
+                   "s", "time the descent PD was triggered (NaN: never)"),
+            Metric("effort_ugv_controller", self.effort_ugv_controller, "m^2/s",
+                   "eq. (24) on the UGV controller's own term (u_g / v_g,e), until the end of the run"),
+            Metric("effort_ugv_total", self.effort_ugv_total, "m^2/s",
+                   "eq. (24) on the UGV's applied command u_g + u_oa (eq. 15/18), until the end of the run"),
+            Metric("effort_uav_controller", self.effort_uav_controller, "m^2/s^3",
+                   "eq. (24) on the UAV controller's own horizontal term (u_a / v_a)"),
+            Metric("effort_uav_total", self.effort_uav_total, "m^2/s^3",
+                   "eq. (24) on the UAV's applied horizontal command u_a + u_oa (eq. 15/18)"),
+            Metric("distance_ugv_m", self.distance_ugv_m, "m", "path length of the UGV"),
+            Metric("distance_uav_m", self.distance_uav_m, "m", "3-D path length of the UAV"),
+            Metric("final_uav_to_rendezvous_m", self.final_uav_to_rendezvous_m, "m",
+                   "horizontal distance from the UAV to p_r at the end"),
+            Metric("final_ugv_to_rendezvous_m", self.final_ugv_to_rendezvous_m, "m",
+                   "horizontal distance from the UGV to p_r at the end"),
+            Metric("final_separation_m", self.final_separation_m, "m",
+                   "horizontal UAV-UGV distance at the end"),
+            Metric("final_uav_altitude_m", self.final_uav_altitude_m, "m", "UAV altitude at the end"),
+        ]
+        for i, c in enumerate(self.min_clearance_uav_m):
+            rows.append(Metric(f"min_clearance_uav_obstacle{i + 1}_m", c, "m",
+                               f"least |p_a - p_o{i + 1}| - r over the run"))
+        for i, c in enumerate(self.min_clearance_ugv_m):
+            rows.append(Metric(f"min_clearance_ugv_obstacle{i + 1}_m", c, "m",
+                               f"least |p_g - p_o{i + 1}| - r over the run (UGV at z = 0)"))
+        return rows
+
+
+def _sq_xy(v: Vec3) -> float:
+    return v[0] * v[0] + v[1] * v[1]
+
+
+@dataclass(slots=True)
+class MetricsAccumulator:
+    """Integrates efforts and path lengths and tracks clearances, one plant step at a time."""
+
+    obstacles: Sequence[Obstacle]
+    effort_ugv_controller: float = 0.0
+    effort_ugv_total: float = 0.0
+    effort_uav_controller: float = 0.0
+    effort_uav_total: float = 0.0
+    distance_ugv_m: float = 0.0
+    distance_uav_m: float = 0.0
+    min_clearance_uav: list[float] = field(default_factory=list)
+    min_clearance_ugv: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.min_clearance_uav = [math.inf] * len(self.obstacles)
+        self.min_clearance_ugv = [math.inf] * len(self.obstacles)
+
+    def add_efforts(self, dt: float, ugv_feedback: Vec3, ugv_total: Vec3, uav_feedback: Vec3,
+                    uav_total: Vec3) -> None:
+        self.effort_ugv_controller += _sq_xy(ugv_feedback) * dt
+        self.effort_ugv_total += _sq_xy(ugv_total) * dt
+        self.effort_uav_controller += _sq_xy(uav_feedback) * dt
+        self.effort_uav_total += _sq_xy(uav_total) * dt
+
+    def add_motion(self, uav_before: Vec3, uav_after: Vec3, ugv_before: Vec3, ugv_after: Vec3) -> None:
+        self.distance_uav_m += math.dist(uav_before, uav_after)
+        self.distance_ugv_m += math.dist(ugv_before, ugv_after)
+
+    def check_clearance(self, uav: Vec3, ugv: Vec3) -> str | None:
+        """Update the least clearances; name the first collision, if any."""
+        hit = None
+        for i, o in enumerate(self.obstacles):
+            for who, p, mins in (("UAV", uav, self.min_clearance_uav), ("UGV", ugv, self.min_clearance_ugv)):
+                c = math.dist(p, o.position_m) - o.radius_m
+                if c < mins[i]:
+                    mins[i] = c
+                if c < 0.0 and hit is None:
+                    hit = f"{who} entered obstacle {i + 1}"
+        return hit

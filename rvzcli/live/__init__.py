@@ -1,0 +1,1 @@
+"""The link beyond the process: UDP transport, framing, vehicle services."""

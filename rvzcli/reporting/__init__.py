@@ -1,0 +1,1 @@
+"""Rich tables, figures and the telemetry tools (inspect, plot, replay)."""

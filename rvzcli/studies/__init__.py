@@ -1,0 +1,1 @@
+"""Run directories, compare, sweeps, trade-off, benchmark."""
