@@ -24,8 +24,8 @@ from rvzcli.analysis.poles import (
 )
 from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, Verdict, run_warning, stability_report
 from rvzcli.config.experiment import ExperimentError, load_experiment
-from rvzcli.control.consensus import ConsensusGains
-from rvzcli.control.joint import JOINT_A, JOINT_B
+from rvzcli.analysis.gains import ConsensusGains
+from rvzcli.analysis.gains import JOINT_A, JOINT_B
 from rvzcli.engine.loop import ControllerChoice
 
 PAPER = ConsensusGains(0.03, 0.034, 0.04, 0.2)

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from conftest import scenario
 from rvzcli.analysis.poles import PoleInfo, consensus_poles
 from rvzcli.cli import app
-from rvzcli.control.consensus import ConsensusGains
+from rvzcli.analysis.gains import ConsensusGains
 from rvzcli.engine.loop import ControllerChoice
 from rvzcli.studies.sweep import PLAN_FILE, TABLE_FILE
 from rvzcli.studies.tradeoff import (

@@ -17,11 +17,10 @@ from enum import Enum
 
 import numpy as np
 
+from rvzcli.analysis.gains import ConsensusGains, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import PoleInfo, consensus_poles, format_pole, sorted_poles
 from rvzcli.config.experiment import Experiment
-from rvzcli.control.consensus import ConsensusGains
-from rvzcli.control.joint import lqr_gain
 from rvzcli.engine.loop import ControllerChoice
 
 BARELY_STABLE_RATE_1_S = 0.005

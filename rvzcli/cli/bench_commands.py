@@ -7,8 +7,7 @@ from typing import Annotated
 import typer
 
 from rvzcli.cli.common import console, err_console, user_errors
-from rvzcli.engine.loop import Engine
-from rvzcli.studies.bench import format_report, run_benchmark
+from rvzcli.studies.bench import Engine, format_report, run_benchmark
 
 
 def bench_command(

@@ -13,7 +13,7 @@ from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, pr
 from rvzcli.cli.run_commands import resolve_experiment
 from rvzcli.config.experiment import Experiment
 from rvzcli.core.errors import RvzError
-from rvzcli.engine.loop import ControllerChoice, ExternalController, RunResult
+from rvzcli.engine.loop import EXTERNAL, RunResult
 from rvzcli.link.signing import load_signing_key
 from rvzcli.live.transport import LiveOptions, LiveTransport, Pacing
 from rvzcli.live.udp import Direction, UdpPort, parse_link_address
@@ -32,7 +32,7 @@ CONNECT_HELP = ("With udpin: seconds to wait for a first packet from a peer befo
 
 
 class ServeController(StrEnum):
-    EXTERNAL = ExternalController.EXTERNAL.value
+    EXTERNAL = EXTERNAL
 
 
 class PacingChoice(StrEnum):
@@ -47,20 +47,20 @@ def _positive(name: str, value: float) -> float:
 
 
 def run_over_link(
-    exp: Experiment, choice: ControllerChoice | ExternalController, link: str, options: LiveOptions,
+    exp: Experiment, choice: str, link: str, options: LiveOptions,
     out: Path | None, force: bool, quiet: bool,
 ) -> tuple[RunResult, LiveTransport, Path]:
     """Open the UDP link, wait for a peer if listening, then run into a claimed run directory."""
     address = parse_link_address(link)
     run_dir = claim_directory(
-        out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{choice.value}"), force)
+        out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{choice}"), force)
     try:
         port = UdpPort(address)
     except RvzError:
         _remove_if_empty(run_dir)
         raise
     with port:
-        external = choice is ExternalController.EXTERNAL
+        external = str(choice) == EXTERNAL
         transport = LiveTransport(exp, port, options, external)
         who = "the external controller" if external else "a ground station"
         try:
@@ -92,7 +92,7 @@ def live_summary(result: RunResult, transport: LiveTransport, run_dir: Path) -> 
 
 
 def simulate_over_link(
-    exp: Experiment, controller: ControllerChoice, link: str, speed: float, connect_timeout: float,
+    exp: Experiment, controller: str, link: str, speed: float, connect_timeout: float,
     out: Path | None, force: bool, quiet: bool,
 ) -> None:
     """`rvz simulate --link`: the usual run, streamed live to the UDP peers."""
@@ -138,7 +138,7 @@ def serve_command(
                               _positive("--answer-timeout", answer_timeout),
                               _positive("--connect-timeout", connect_timeout), key)
         exp = resolve_experiment(experiment, None)
-        result, transport, run_dir = run_over_link(exp, ExternalController(controller.value), link, options,
+        result, transport, run_dir = run_over_link(exp, EXTERNAL, link, options,
                                                    out, force, quiet)
     console.print(live_summary(result, transport, run_dir))
 

@@ -2,8 +2,12 @@
 
 Eq. (11) as printed subtracts r^2 from the centre distance (`Clearance.PAPER`); the geometric
 clearance |p - p_o| - r is offered as `Clearance.RADIUS`. The force acts while 0 < d < q: the factor
-(1/d - 1/q) vanishes at d = q, which is what keeps it from chattering at the boundary.
+(1/d - 1/q) vanishes at d = q, which is what keeps it from chattering at the boundary. Inside
+d <= 0 (the vehicle is in the obstacle, or within r^2 of its centre with the paper's clearance) the
+force is off: eq. (12) is singular at d = 0 and reverses sign below it; a vehicle that gets there has
+collided (the engine ends the run), so no force is defined for it.
 Positions are in the paper frame; a ground vehicle is evaluated at z = 0 and keeps only the x, y part.
+Obstacles are rows of `ObstacleColumns` (x, y, z [m], radius [m]).
 """
 
 from __future__ import annotations
@@ -13,7 +17,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.core.layout import layout
 from rvzcli.core.signals import Vec3
+
+ObstacleColumns = layout("ObstacleColumns", ["x_m", "y_m", "z_m", "radius_m"])
 
 
 class Clearance(Enum):
@@ -34,26 +45,31 @@ class AvoidanceParams:
     clearance: Clearance
 
 
-def clearance(position: Vec3, obstacle: Obstacle, mode: Clearance) -> float:
-    """d_io of eq. (11) (or the surface distance) for one obstacle."""
-    dx = position[0] - obstacle.position_m[0]
-    dy = position[1] - obstacle.position_m[1]
-    dz = position[2] - obstacle.position_m[2]
-    centre = math.sqrt(dx * dx + dy * dy + dz * dz)
-    r = obstacle.radius_m
-    return centre - (r * r if mode is Clearance.PAPER else r)
+def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:
+    """The obstacles as the engine holds them: one row of ObstacleColumns each."""
+    rows = np.zeros((len(obstacles), len(ObstacleColumns)))
+    for i, o in enumerate(obstacles):
+        rows[i] = (*o.position_m, o.radius_m)
+    return rows
 
 
-def virtual_force(position: Vec3, obstacles: Sequence[Obstacle], p: AvoidanceParams) -> Vec3:
-    """u_oa of eq. (12), summed over the obstacles whose clearance is in (0, q)."""
+@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[:, ::1], nt.float64,
+                                 nt.float64, nt.boolean), cache=True)
+def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
+                  paper_clearance: bool) -> tuple[float, float, float]:
+    """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""
     fx = fy = fz = 0.0
-    q = p.safe_distance_m
-    for obstacle in obstacles:
-        d = clearance(position, obstacle, p.clearance)
+    for i in range(obstacles.shape[0]):
+        ox, oy, oz, r = obstacles[i, 0], obstacles[i, 1], obstacles[i, 2], obstacles[i, 3]
+        dx = x - ox
+        dy = y - oy
+        dz = z - oz
+        centre = math.sqrt(dx * dx + dy * dy + dz * dz)
+        d = centre - (r * r if paper_clearance else r)  # eq. (11)
         if not 0.0 < d < q:
             continue
-        gain = p.fcr / (d * d) * (1.0 / d - 1.0 / q) / d
-        fx += gain * (position[0] - obstacle.position_m[0])
-        fy += gain * (position[1] - obstacle.position_m[1])
-        fz += gain * (position[2] - obstacle.position_m[2])
-    return (fx, fy, fz)
+        gain = fcr / (d * d) * (1.0 / d - 1.0 / q) / d
+        fx += gain * (x - ox)
+        fy += gain * (y - oy)
+        fz += gain * (z - oz)
+    return fx, fy, fz

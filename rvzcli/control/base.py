@@ -1,93 +1,129 @@
-"""The controller interface and the two vehicle channels both rendezvous controllers share.
+"""What a rendezvous controller is to the engine: a plug-in with roles, and the channels they share.
 
-A channel turns a controller's feedback term into a full command for one vehicle: it adds the
-virtual force of eq. (12) (eq. 15 / 18) and, for the UAV, the altitude PD descent.
+A controller plug-in is one file in `rvzcli/control/plugins/` (or anywhere, named by path) that
+defines `CONTROLLER = ControllerPlugin(...)`. It declares, per role it plays in a UAV-UGV pair, which
+vehicles it hears (their LOCAL_POSITION_NED, decoded from the wire: all it knows of them), which it
+commands (SET_POSITION_TARGET_LOCAL_NED: an acceleration to a UAV, a velocity to a UGV), the system
+id it speaks as, and its parameters (read from its experiment-file section). The engine calls its
+`update` once per link tick per role instance:
+
+    update(time_s, role, known, params, memory, obstacles, out) -> number of commands written
+
+- `known[i]`: what it last received from the i-th vehicle of `role.hears` (`Known` columns, paper
+  frame, float32 values off the wire; NaN until a first report arrived);
+- `params`: the `Common` block (avoidance, descent, the pair's rendezvous point), then its own;
+- `memory`: its persistent state (the descent's `Memory` first, then what it declares);
+- `out[j]`: its command for the j-th vehicle of `role.commands` (`Command` columns: its own term
+  and the virtual force, kept apart for the metrics; the vehicle receives their sum);
+- returns len(role.commands), or 0 while it lacks telemetry.
+
+Compiled plug-ins decorate `update` with `compiled_update` (numba, this fixed signature, cached) and
+run inside the engine's compiled loop; a plain Python `update` (ControllerPlugin(compiled=False))
+is called by the engine tick by tick with the same arrays.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING
 
-from rvzcli.control.avoidance import AvoidanceParams, Obstacle, virtual_force
-from rvzcli.control.descent import Descent
-from rvzcli.core.signals import SetpointKind, Telemetry, Vec3
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.control import descent
+from rvzcli.control.avoidance import virtual_force
+from rvzcli.core.layout import end, layout
+from rvzcli.core.numerics import hypot2
+
+if TYPE_CHECKING:
+    from rvzcli.config.experiment import Experiment
+
+Known = layout("Known", ["time_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s"])
+Command = layout("Command", ["feedback_x", "feedback_y", "feedback_z", "avoidance_x", "avoidance_y",
+                             "avoidance_z"])
+Common = layout("ControllerCommon", [
+    "fcr", "safe_distance_m", "paper_clearance",  # virtual force, eq. (11)-(12); paper_clearance 1 or 0
+    "descent_kp", "descent_kd", "trigger_distance_m", "landing_altitude_m",  # the descent PD
+    "rendezvous_x_m", "rendezvous_y_m",  # the pair's p_r (only the roles that know it read it)
+])
+COMMON_SIZE = end(Common)
+
+f8, i8 = nt.float64, nt.int64
+F8, F8_2 = nt.float64[::1], nt.float64[:, ::1]
+UPDATE_SIGNATURE = i8(f8, i8, F8_2, F8, F8, F8_2, F8_2)
+UPDATE_TYPE = nt.FunctionType(UPDATE_SIGNATURE)
+
+
+def compiled_update(fn: Callable[..., int]) -> Callable[..., int]:
+    """Compile a controller's update with the engine's fixed signature (cached on disk)."""
+    return njit(UPDATE_SIGNATURE, cache=True)(fn)
 
 
 @dataclass(frozen=True, slots=True)
-class Command:
-    """One setpoint for one vehicle, with its parts kept apart for logging and metrics.
-
-    `feedback` is the controller's own term (u_g / u_a of eq. 16-17, v_g,e / v_a of eq. 13-14; for
-    the UAV its z is the descent PD), `avoidance` is u_oa of eq. (12). The vehicle receives the sum.
-    """
-
-    target_system: int
-    kind: SetpointKind
-    feedback: Vec3
-    avoidance: Vec3
-
-    @property
-    def total(self) -> Vec3:
-        f, a = self.feedback, self.avoidance
-        return (f[0] + a[0], f[1] + a[1], f[2] + a[2])
-
-
-class Controller(Protocol):
-    """A rendezvous controller: one MAVLink system that commands one or more vehicles."""
+class Role:
+    """One part a controller plays in a pair (consensus: one per vehicle; joint: one for both)."""
 
     name: str
-    system_id: int
-
-    def update(self, time_s: float, known: Mapping[int, Telemetry]) -> list[Command]:
-        """Commands for this tick, from the latest telemetry received per vehicle system id."""
-        ...
-
-    @property
-    def descent_started_s(self) -> float | None:
-        """When this controller started the UAV's descent, if it commands the UAV and has."""
-        ...
+    speaks_as: str  # which of the pair's controller ids it uses: "joint", "uav" or "ugv"
+    hears: tuple[str, ...]  # "uav" / "ugv": the rows of `known`, in order
+    commands: tuple[str, ...]  # "uav" / "ugv": the rows of `out`, in the order the setpoints are sent
+    descends: bool = False  # runs the UAV's descent PD (and announces its start)
 
 
-def horizontal_distance(a: Vec3, b: Vec3) -> float:
-    return math.hypot(a[0] - b[0], a[1] - b[1])
+@dataclass(frozen=True, slots=True)
+class ControllerPlugin:
+    name: str
+    description: str  # one line, for --help
+    roles: tuple[Role, ...]
+    update: Callable[..., int]
+    parameters: Callable[[Experiment, int], Sequence[float]]  # its own params for pair p (after Common)
+    section: str | None = None  # the experiment-file section it reads, if any
+    memory_size: int = descent.MEMORY_SIZE
+    compiled: bool = True
 
 
-@dataclass(slots=True)
-class UgvChannel:
-    """Builds the UGV's velocity command: feedback plus the planar virtual force (UGV at z = 0)."""
-
-    system_id: int
-    obstacles: Sequence[Obstacle]
-    avoidance: AvoidanceParams
-
-    def command(self, own: Telemetry, feedback_xy: tuple[float, float]) -> Command:
-        x, y = own.position_m[0], own.position_m[1]
-        fx, fy, _ = virtual_force((x, y, 0.0), self.obstacles, self.avoidance)
-        return Command(
-            self.system_id, SetpointKind.VELOCITY, (feedback_xy[0], feedback_xy[1], 0.0),
-            (fx, fy, 0.0),
-        )
+@njit(nt.boolean(F8_2), cache=True)
+def heard_all(known: np.ndarray) -> bool:
+    """Every vehicle the role hears has reported at least once."""
+    for i in range(known.shape[0]):
+        if known[i, Known.time_s] != known[i, Known.time_s]:  # NaN: not yet
+            return False
+    return True
 
 
-@dataclass(slots=True)
-class UavChannel:
-    """Builds the UAV's acceleration command: horizontal feedback, descent PD, 3-D virtual force."""
+@njit(nt.void(F8, f8, f8, F8_2, F8, F8), cache=True)
+def ugv_command(own: np.ndarray, feedback_x: float, feedback_y: float, obstacles: np.ndarray,
+                params: np.ndarray, out: np.ndarray) -> None:
+    """The UGV's velocity command: feedback plus the planar virtual force (UGV at z = 0), eq. (15)/(18)."""
+    fx, fy, _ = virtual_force(own[Known.x_m], own[Known.y_m], 0.0, obstacles, params[Common.fcr],
+                              params[Common.safe_distance_m], params[Common.paper_clearance] != 0.0)
+    out[Command.feedback_x], out[Command.feedback_y], out[Command.feedback_z] = feedback_x, feedback_y, 0.0
+    out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, 0.0
 
-    system_id: int
-    obstacles: Sequence[Obstacle]
-    avoidance: AvoidanceParams
-    descent: Descent
 
-    def command(
-        self, time_s: float, own: Telemetry, ugv: Telemetry, feedback_xy: tuple[float, float]
-    ) -> Command:
-        separation = horizontal_distance(own.position_m, ugv.position_m)
-        vertical = self.descent.vertical_acceleration(time_s, own, separation)
-        force = virtual_force(own.position_m, self.obstacles, self.avoidance)
-        return Command(
-            self.system_id, SetpointKind.ACCELERATION, (feedback_xy[0], feedback_xy[1], vertical),
-            force,
-        )
+@njit(nt.void(f8, F8, F8, f8, f8, F8_2, F8, F8, F8), cache=True)
+def uav_command(time_s: float, own: np.ndarray, ugv: np.ndarray, feedback_x: float, feedback_y: float,
+                obstacles: np.ndarray, params: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
+    """The UAV's acceleration command: horizontal feedback, the descent PD, the 3-D virtual force."""
+    ax, ay, az = own[Known.x_m], own[Known.y_m], own[Known.z_m]
+    separation = hypot2(ax - ugv[Known.x_m], ay - ugv[Known.y_m])
+    vertical = descent.vertical_acceleration(
+        time_s, az, own[Known.vz_m_s], separation, memory, params[Common.descent_kp], params[Common.descent_kd],
+        params[Common.trigger_distance_m], params[Common.landing_altitude_m])
+    fx, fy, fz = virtual_force(ax, ay, az, obstacles, params[Common.fcr], params[Common.safe_distance_m],
+                               params[Common.paper_clearance] != 0.0)
+    out[Command.feedback_x], out[Command.feedback_y], out[Command.feedback_z] = feedback_x, feedback_y, vertical
+    out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, fz
+
+
+def own_parameters(values: Sequence[float]) -> np.ndarray:
+    return np.asarray(values, dtype=float)
+
+
+@compiled_update
+def no_update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memory: np.ndarray,
+              obstacles: np.ndarray, out: np.ndarray) -> int:
+    """The update of a run with no controller in the process (never called: it has no roles)."""
+    return 0

@@ -3,34 +3,33 @@
 v_z = kp (z_ref - z) - kd zdot, with z_ref the altitude of the UAV's first report (cruise) until the
 horizontal UAV-UGV distance first falls below `trigger_distance_m`, then the landing altitude. The
 trigger latches: a later excursion does not stop the descent (as a real landing sequence).
+Its state lives in the controller's memory row (`Memory`, NaN until set).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
 
-from rvzcli.core.signals import Telemetry
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.core.layout import end, layout
+
+Memory = layout("DescentMemory", ["cruise_altitude_m", "started_s"])
+MEMORY_SIZE = end(Memory)
+
+f8 = nt.float64
 
 
-@dataclass(frozen=True, slots=True)
-class DescentParams:
-    kp_1_s2: float
-    kd_1_s: float
-    trigger_distance_m: float
-    landing_altitude_m: float
-
-
-class Descent:
-    def __init__(self, params: DescentParams) -> None:
-        self.params = params
-        self.cruise_altitude_m: float | None = None
-        self.started_s: float | None = None
-
-    def vertical_acceleration(self, time_s: float, own: Telemetry, separation_m: float) -> float:
-        z, zdot = own.position_m[2], own.velocity_m_s[2]
-        if self.cruise_altitude_m is None:
-            self.cruise_altitude_m = z
-        if self.started_s is None and separation_m < self.params.trigger_distance_m:
-            self.started_s = time_s
-        target = self.params.landing_altitude_m if self.started_s is not None else self.cruise_altitude_m
-        return self.params.kp_1_s2 * (target - z) - self.params.kd_1_s * zdot
+@njit(f8(f8, f8, f8, f8, nt.float64[::1], f8, f8, f8, f8), cache=True)
+def vertical_acceleration(time_s: float, z: float, zdot: float, separation_m: float, memory: np.ndarray,
+                          kp: float, kd: float, trigger_distance_m: float, landing_altitude_m: float) -> float:
+    """v_z for the UAV at altitude z [m] climbing at zdot [m/s], separation_m from its UGV."""
+    if math.isnan(memory[Memory.cruise_altitude_m]):
+        memory[Memory.cruise_altitude_m] = z
+    if math.isnan(memory[Memory.started_s]) and separation_m < trigger_distance_m:
+        memory[Memory.started_s] = time_s
+    started = not math.isnan(memory[Memory.started_s])
+    target = landing_altitude_m if started else memory[Memory.cruise_altitude_m]
+    return kp * (target - z) - kd * zdot

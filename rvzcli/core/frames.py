@@ -11,6 +11,12 @@ import math
 from dataclasses import dataclass
 from functools import cache
 
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.core.layout import layout
+from rvzcli.core.numerics import hypot2, remainder
 from rvzcli.core.signals import Vec3
 
 
@@ -22,9 +28,10 @@ def ned_to_enu(v: Vec3) -> Vec3:
     return (v[1], v[0], -v[2])
 
 
+@njit(nt.float64(nt.float64), cache=True)
 def heading_enu_to_ned(psi_rad: float) -> float:
     """ENU heading (CCW from east) to NED yaw (CW from north), wrapped to (-pi, pi]."""
-    return math.remainder(math.pi / 2.0 - psi_rad, math.tau)
+    return remainder(math.pi / 2.0 - psi_rad, 2.0 * math.pi)
 
 
 def heading_ned_to_enu(yaw_rad: float) -> float:
@@ -48,6 +55,7 @@ def attitude_enu_to_ned(roll: float, pitch: float, yaw: float) -> Vec3:
 WGS84_A_M = 6378137.0  # semi-major axis
 WGS84_F = 1.0 / 298.257223563  # flattening
 WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
+RAD_TO_DEG = 180.0 / math.pi  # math.degrees' factor
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,15 +75,24 @@ def _geodetic_to_ecef(p: Geodetic) -> Vec3:
 
 
 def _ecef_to_geodetic(x: float, y: float, z: float) -> Geodetic:
-    """Bowring-style fixed-point iteration; 6 rounds reach float precision anywhere near the surface."""
-    p = math.hypot(x, y)
+    lat, lon, h = _ecef_to_geodetic_deg(x, y, z, 2.0)
+    return Geodetic(lat, lon, h)
+
+
+@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64), cache=True)
+def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[float, float, float]:
+    """Bowring-style fixed-point iteration; 6 rounds reach float precision anywhere near the surface.
+    Latitude and longitude [deg] (math.degrees' factor), height [m]. `two` is 2.0, passed at run time
+    so that `sin(lat) ** two` stays libm's pow, as CPython's `** 2` is (a constant would be folded
+    into a product by the compiler, which rounds differently)."""
+    p = hypot2(x, y)
     lat = math.atan2(z, p * (1.0 - WGS84_E2))
     h = 0.0
     for _ in range(6):
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** two)
         h = p / math.cos(lat) - n
         lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
-    return Geodetic(math.degrees(lat), math.degrees(math.atan2(y, x)), h)
+    return lat * RAD_TO_DEG, math.atan2(y, x) * RAD_TO_DEG, h
 
 
 @cache
@@ -86,13 +103,30 @@ def _tangent_plane(home: Geodetic) -> tuple[Vec3, Vec3, Vec3, Vec3]:
     return _geodetic_to_ecef(home), (-so, co, 0.0), (-sl * co, -sl * so, cl), (cl * co, cl * so, sl)
 
 
+TangentPlane = layout("TangentPlane", ["x0", "y0", "z0", "ex", "ey", "ez", "nx", "ny", "nz", "ux", "uy", "uz"])
+
+
+def tangent_plane(home: Geodetic) -> np.ndarray:
+    """The home's tangent plane as the compiled conversion takes it (TangentPlane layout)."""
+    (x0, y0, z0), e, n, u = _tangent_plane(home)
+    return np.array([x0, y0, z0, *e, *n, *u])
+
+
+@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[::1], nt.float64), cache=True)
+def enu_to_geodetic_deg(de: float, dn: float, du: float, plane: np.ndarray, two: float
+                        ) -> tuple[float, float, float]:
+    """A point of the paper frame (ENU [m] from the home of `plane`) to latitude, longitude [deg] and
+    height [m] on WGS-84 (`two` = 2.0, see _ecef_to_geodetic_deg)."""
+    x = plane[0] + de * plane[3] + dn * plane[6] + du * plane[9]
+    y = plane[1] + de * plane[4] + dn * plane[7] + du * plane[10]
+    z = plane[2] + de * plane[5] + dn * plane[8] + du * plane[11]
+    return _ecef_to_geodetic_deg(x, y, z, two)
+
+
 def enu_to_geodetic(position_m: Vec3, home: Geodetic) -> Geodetic:
     """A point of the paper frame (ENU [m] from `home`) to WGS-84 latitude, longitude, altitude."""
-    (x0, y0, z0), e, n, u = _tangent_plane(home)
-    de, dn, du = position_m
-    return _ecef_to_geodetic(x0 + de * e[0] + dn * n[0] + du * u[0],
-                             y0 + de * e[1] + dn * n[1] + du * u[1],
-                             z0 + de * e[2] + dn * n[2] + du * u[2])
+    lat, lon, h = enu_to_geodetic_deg(position_m[0], position_m[1], position_m[2], tangent_plane(home), 2.0)
+    return Geodetic(lat, lon, h)
 
 
 def geodetic_to_enu(point: Geodetic, home: Geodetic) -> Vec3:

@@ -1,328 +1,202 @@
-"""The one loop that owns time.
+"""The one loop that owns time: builds a run's world, advances it tick by tick with the compiled
+rules (rvzcli.engine.tick), writes the tlog as it goes, and returns a `RunResult`.
 
-Per link tick (1 / [link] rate_hz): the vehicles report (HEARTBEAT at [link] heartbeat_hz,
-LOCAL_POSITION_NED, ATTITUDE) -> the link logs and delivers -> the controllers update from what they
-received and send SET_POSITION_TARGET_LOCAL_NED -> the link logs and delivers -> the vehicles latch
-the setpoints -> the plants advance by [sim] step_s until the next tick, while the metrics integrate
-and the termination conditions are checked at every plant step.
-
-An optional `Transport` (rvzcli.live.transport) carries the link beyond the process: it sees every packet sent
-and is called once per tick after the telemetry, to pace the run and to bring in what peers sent
-(for `rvz serve`, the setpoints of an external controller). Without one, nothing changes.
+Without a live peer and with a compiled controller plug-in, the compiled loop runs about one
+simulated second per call (the tlog records and progress are written in between); with a
+`Transport` (a live UDP link) or a plain-Python plug-in, the same compiled phases run one tick at
+a time so that packets can cross to and from the outside between them.
 """
 
 from __future__ import annotations
 
 import math
-import os
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
 from enum import StrEnum
 from typing import Protocol
 
+import numpy as np
+
 from rvzcli.config.experiment import Experiment
-from rvzcli.control.avoidance import AvoidanceParams
-from rvzcli.control.base import Command, Controller, UavChannel, UgvChannel
-from rvzcli.control.consensus import ConsensusGains, UavConsensusController, UgvConsensusController
-from rvzcli.control.descent import Descent, DescentParams
-from rvzcli.control.joint import JointController, lqr_gain
+from rvzcli.control import registry
+from rvzcli.control.base import ControllerPlugin, no_update
 from rvzcli.core.errors import RvzError
-from rvzcli.core.signals import SetpointKind, Vec3
-from rvzcli.engine.metrics import MetricsAccumulator, RunMetrics, Termination
-from rvzcli.link.bus import Link
-from rvzcli.link.endpoints import ControllerEndpoint, VehicleEndpoint
+from rvzcli.engine import tick as T
+from rvzcli.engine.layout import RUNNING, ControllerInts, GlobalInts, Globals
+from rvzcli.engine.metrics import Termination
+from rvzcli.engine.results import TIMESERIES_COLUMNS, RunResult, build_result, termination_of
+from rvzcli.engine.world import World, build_world
 from rvzcli.link.tlog import TlogWriter
-from rvzcli.models.quadrotor import QuadrotorParams
-from rvzcli.models.skid_steer import SkidSteerParams
-from rvzcli.onboard.uav_autopilot import AttitudeGains, QuadrotorVehicle
-from rvzcli.onboard.ugv_autopilot import SkidSteerVehicle
+from rvzcli.onboard import uav_autopilot, ugv_autopilot
+from rvzcli.onboard.state import VehicleInts
 
 
 class ControllerChoice(StrEnum):
+    """The paper's two controllers (every plug-in is selected by its name; these are two of them)."""
+
     JOINT = "joint"
     CONSENSUS = "consensus"
 
 
-class ExternalController(StrEnum):
-    """No controller in the process: the vehicles obey setpoints from beyond it (`rvz serve`)."""
-
-    EXTERNAL = "external"
-
-
-class Engine(StrEnum):
-    """How `simulate` runs the loop. Both give the same run; `plain` is the reference."""
-
-    AUTO = "auto"  # compiled when it is available, else plain (with a warning)
-    COMPILED = "compiled"
-    PLAIN = "plain"
-
-
-TIMESERIES_COLUMNS = (
-    "time_s",
-    "uav_x_m", "uav_y_m", "uav_z_m", "ugv_x_m", "ugv_y_m", "ugv_heading_rad",
-    "e_x_m", "e_y_m", "e_r_x_m", "e_r_y_m",
-    "ugv_u_x", "ugv_u_y", "ugv_oa_x", "ugv_oa_y",
-    "uav_u_x", "uav_u_y", "uav_u_z", "uav_oa_x", "uav_oa_y", "uav_oa_z",
-)
-"""Per link tick: true positions [m] (paper frame), e = p_a - p_g and e_r = p_r - p_g (horizontal),
-each controller's own term (u) and the virtual force (oa) it added; UGV [m/s], UAV [m/s^2]."""
-
-_ZERO: Vec3 = (0.0, 0.0, 0.0)
-
-
-@dataclass(slots=True)
-class Participants:
-    uav: QuadrotorVehicle
-    ugv: SkidSteerVehicle
-    uav_link: VehicleEndpoint
-    ugv_link: VehicleEndpoint
-    controllers: list[ControllerEndpoint]
-
-
-def build_participants(exp: Experiment, choice: ControllerChoice | ExternalController) -> Participants:
-    u, g = exp.uav, exp.ugv
-    uav = QuadrotorVehicle(
-        QuadrotorParams(u.mass_kg, *u.inertia_kg_m2, u.arm_length_m, u.gravity_m_s2),
-        AttitudeGains(u.attitude_kp_1_s2, u.attitude_kd_1_s, u.yaw_kp_1_s2, u.yaw_kd_1_s),
-        u.position_m, u.heading_rad,
-    )
-    ugv = SkidSteerVehicle(SkidSteerParams(g.x_icr_m), g.x0_m, g.position_m, g.heading_rad)
-    if choice is ExternalController.EXTERNAL:  # each vehicle obeys the joint controller's id or its own
-        li = exp.link
-        return Participants(
-            uav, ugv,
-            VehicleEndpoint(uav, u.system_id, (li.joint_controller_id, li.uav_controller_id), home=exp.home),
-            VehicleEndpoint(ugv, g.system_id, (li.joint_controller_id, li.ugv_controller_id), home=exp.home),
-            [])
-    avoidance: AvoidanceParams = exp.avoidance
-    descent = Descent(DescentParams(exp.descent.kp, exp.descent.kd, exp.descent.trigger_distance_m,
-                                    exp.rendezvous.landing_altitude_m))
-    ugv_channel = UgvChannel(g.system_id, exp.obstacles, avoidance)
-    uav_channel = UavChannel(u.system_id, exp.obstacles, avoidance, descent)
-    rendezvous_xy = (exp.rendezvous.point_m[0], exp.rendezvous.point_m[1])
-    controllers: list[Controller]
-    if choice is ControllerChoice.JOINT:
-        gain = lqr_gain(exp.joint.lqr_q, exp.joint.lqr_r)
-        controllers = [JointController(exp.link.joint_controller_id, gain, exp.joint.k_r,
-                                       rendezvous_xy, ugv_channel, uav_channel)]
-    else:
-        c = exp.consensus
-        gains = ConsensusGains(c.k1, c.k2, c.k3, c.k4)
-        controllers = [
-            UgvConsensusController(exp.link.ugv_controller_id, u.system_id, gains, rendezvous_xy,
-                                   ugv_channel),
-            UavConsensusController(exp.link.uav_controller_id, g.system_id, gains, uav_channel),
-        ]
-    vehicle_ids = (u.system_id, g.system_id)
-    controller_ids = [c.system_id for c in controllers]
-    return Participants(
-        uav, ugv,
-        VehicleEndpoint(uav, u.system_id, controller_ids, home=exp.home),
-        VehicleEndpoint(ugv, g.system_id, controller_ids, home=exp.home),
-        [ControllerEndpoint(c, vehicle_ids) for c in controllers],
-    )
-
-
-@dataclass(slots=True)
-class RunResult:
-    experiment: Experiment
-    controller: ControllerChoice | ExternalController
-    metrics: RunMetrics
-    timeseries: Sequence[tuple[float, ...]]  # one row per link tick, TIMESERIES_COLUMNS
-    packets: int
-    setpoints_accepted: int
-    setpoints_rejected: int
-
-
+EXTERNAL = "external"  # no controller in the process: the vehicles obey setpoints from beyond it (rvz serve)
+MAX_RATE_HZ = 1000.0  # time_boot_ms has 1 ms resolution: faster ticks could not be told apart
 ProgressCallback = Callable[[float, float], None]
 
 
 class Transport(Protocol):
-    """Carries a run's link beyond the process (rvzcli.live.transport); without one the run is self-contained."""
+    """Carries a run's link beyond the process (rvzcli.live); without one the run is self-contained."""
 
-    def forward(self, packet: bytes, time_s: float) -> None:
-        """Every packet an endpoint transmits (the link's tap)."""
+    def start(self, run: EngineRun) -> None: ...
 
-    def start(self, link: Link, parts: Participants) -> None: ...
+    def exchange(self, run: EngineRun, k: int, time_s: float) -> None:
+        """After the vehicles' telemetry of tick k: forward it, pace, take in and answer what arrived."""
 
-    def exchange(self, time_s: float) -> Mapping[int, Command]:
-        """After the vehicles' telemetry of the tick at `time_s`: pace, take in and answer what arrived.
-        Returns, by vehicle system id, the commands they hold that no in-process controller made."""
-
-    def finish(self, time_s: float, termination: Termination) -> None: ...
+    def finish(self, run: EngineRun, time_s: float, termination: Termination) -> None: ...
 
 
-ENGINE_VARIABLE = "RVZ_ENGINE"
+class EngineError(RvzError):
+    pass
 
 
-def resolve_engine(engine: Engine) -> Engine:
-    """`auto` becomes what the environment variable RVZ_ENGINE says (auto, compiled or plain), if set."""
-    if engine is not Engine.AUTO:
-        return engine
-    value = os.environ.get(ENGINE_VARIABLE, "").strip().lower()
-    if not value:
-        return Engine.AUTO
-    try:
-        return Engine(value)
-    except ValueError:
-        raise RvzError(f"{ENGINE_VARIABLE}={value!r}: expected one of auto, compiled, plain") from None
+def validate(exp: Experiment) -> None:
+    """Refuse, in one line, values that make a run impossible before it starts."""
+    if exp.link.rate_hz > MAX_RATE_HZ:
+        raise EngineError(f"{exp.source}: [link] rate_hz = {exp.link.rate_hz:g}: at most {MAX_RATE_HZ:g} Hz "
+                          "(MAVLink's time_boot_ms counts milliseconds, so faster ticks would share a time stamp)")
+
+
+class EngineRun:
+    """One run's world and the tlog it writes; the seam a live transport works through."""
+
+    def __init__(self, exp: Experiment, plugin: ControllerPlugin | None, tlog: TlogWriter | None,
+                 ticks_per_call: int) -> None:
+        self.exp, self.plugin, self.tlog = exp, plugin, tlog
+        self.world, self.vehicles = build_world(exp, plugin, ticks_per_call=ticks_per_call,
+                                                write_tlog=tlog is not None)
+        self.rows: list[np.ndarray] = []
+        self._tick_start = 0  # tlog bytes when the current tick began
+
+    @property
+    def w(self) -> World:
+        return self.world
+
+    def flush(self) -> None:
+        """Write the buffered tlog records and keep the buffered rows."""
+        gi = self.world.gi
+        if self.tlog is not None and gi[GlobalInts.tlog_records]:
+            self.tlog.write_records(self.world.tbuf[:gi[GlobalInts.tlog_bytes]].tobytes(),
+                                    int(gi[GlobalInts.tlog_records]))
+        if gi[GlobalInts.rows]:
+            self.rows.append(self.world.rows[:gi[GlobalInts.rows]].copy())
+        gi[GlobalInts.tlog_bytes] = gi[GlobalInts.tlog_records] = gi[GlobalInts.rows] = 0
+        self._tick_start = 0
+
+    def room_for_tick(self) -> bool:
+        gi, w = self.world.gi, self.world
+        per_tick = w.tbuf.shape[0] // max(1, w.rows.shape[0] // max(1, w.pi.shape[0]))
+        return gi[GlobalInts.rows] + w.pi.shape[0] <= w.rows.shape[0] and \
+            (gi[GlobalInts.write_tlog] == 0 or gi[GlobalInts.tlog_bytes] + per_tick <= w.tbuf.shape[0])
+
+    # ---------------------------------------------------------------------- the live seam
+    def begin_tick(self, k: int) -> None:
+        self._tick_start = int(self.world.gi[GlobalInts.tlog_bytes])
+        T.begin_tick(self.world, k)
+
+    def tick_packets(self) -> list[bytes]:
+        """The packets logged since the current tick began (the vehicles' telemetry)."""
+        data = self.world.tbuf[self._tick_start:self.world.gi[GlobalInts.tlog_bytes]].tobytes()
+        packets, i = [], 0
+        while i < len(data):
+            length = data[i + 9] + 12 + (13 if data[i + 10] & 1 else 0)
+            packets.append(data[i + 8:i + 8 + length])
+            i += 8 + length
+        return packets
+
+    def inject(self, packet: bytes, k: int, signature_verdict: int = 0) -> int:
+        """A packet from beyond the process: logged, and obeyed if it is a setpoint a vehicle accepts;
+        returns that vehicle's index, or -1."""
+        n = len(packet)
+        if n > self.world.pkt.shape[0]:
+            return -1
+        self.world.pkt[:n] = np.frombuffer(packet, np.uint8)
+        return int(T.inject(self.world, n, signature_verdict, k))
+
+    def log(self, packet: bytes, k: int) -> None:
+        """A packet sent beyond the process (a service's answer): logged at tick k's time."""
+        n = len(packet)
+        self.world.pkt[:n] = np.frombuffer(packet, np.uint8)
+        T.log_packet(self.world, n, T.tlog_stamp(self.world, T.tick_time(self.world, k)))
+
+    def next_seq(self, vehicle: int) -> int:
+        return int(T.next_seq(self.world.vi[vehicle], VehicleInts.seq))
+
+    def accepted(self, vehicle: int) -> int:
+        return int(self.world.vi[vehicle, VehicleInts.accepted])
+
+    def report(self, vehicle: int) -> tuple[float, ...]:
+        """What the vehicle reports of itself (paper frame): position, velocity, roll, pitch, yaw."""
+        row = self.world.vf[vehicle]
+        autopilot = uav_autopilot if self.vehicles[vehicle].name == "uav" else ugv_autopilot
+        return tuple(autopilot.report(row))
 
 
 def simulate(
-    exp: Experiment, choice: ControllerChoice | ExternalController, tlog: TlogWriter | None = None,
-    progress: ProgressCallback | None = None, transport: Transport | None = None, *,
-    engine: Engine = Engine.AUTO,
+    exp: Experiment, choice: str, tlog: TlogWriter | None = None, progress: ProgressCallback | None = None,
+    transport: Transport | None = None, *, engine: object = None,
 ) -> RunResult:
     """Run one experiment to landing, collision, divergence or the time limit.
 
-    `engine` picks the loop: the compiled kernel (rvzcli.compiled, the default when numba works) or
-    the plain Python loop below, which is the reference; both give the same packets and metrics.
-    `auto` falls back to the plain loop, with a warning, when the kernel cannot be used. A run with
-    a `transport` (a live UDP link) or an external controller always uses the plain loop, whose
-    link the transport taps.
+    `choice` names a controller plug-in (rvzcli.control.registry: "consensus", "joint", ..., or a
+    path to a plug-in file), or "external": no controller in the process (the vehicles obey what a
+    `transport` brings in). `engine` is accepted for compatibility and ignored: there is one engine.
     """
-    engine = resolve_engine(engine)
-    live = transport is not None or isinstance(choice, ExternalController)
-    if engine is Engine.COMPILED and live:
-        raise RvzError("the compiled engine runs only self-contained runs (no --link, no external controller)")
-    if engine is not Engine.PLAIN and not live:
-        from rvzcli.engine.compiled import simulate_compiled  # imports numba only when it is wanted
-
-        result = simulate_compiled(exp, choice, tlog, progress, required=engine is Engine.COMPILED)
-        if result is not None:
-            return result
-    return simulate_plain(exp, choice, tlog, progress, transport)
-
-
-def simulate_plain(
-    exp: Experiment, choice: ControllerChoice | ExternalController, tlog: TlogWriter | None = None,
-    progress: ProgressCallback | None = None, transport: Transport | None = None,
-) -> RunResult:
-    """The reference loop: every participant a Python object, every packet made by pymavlink."""
-    parts = build_participants(exp, choice)
-    link = Link(exp.sim.epoch_unix_s * 1_000_000, tlog, transport.forward if transport is not None else None)
-    vehicle_links = (parts.uav_link, parts.ugv_link)
-    for endpoint in (*vehicle_links, *parts.controllers):
-        link.attach(endpoint)
+    validate(exp)
+    plugin = None if str(choice) == EXTERNAL else registry.get(str(choice))
+    tick_s = exp.substeps_per_tick * exp.sim.step_s
+    n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)
+    per_call = max(1, min(n_ticks, round(1.0 / tick_s)))
+    run = EngineRun(exp, plugin, tlog, per_call)
+    T.check_clearance(run.world)  # the start counts for the least clearances too
     if transport is not None:
-        transport.start(link, parts)
-
-    uav_id, ugv_id = exp.uav.system_id, exp.ugv.system_id
-    rx, ry, _ = exp.rendezvous.point_m
-    landing_z = exp.rendezvous.landing_altitude_m
-    z_tol = exp.rendezvous.landing_altitude_tolerance_m
-    xy_tol = exp.rendezvous.landing_position_tolerance_m
-    bound = exp.sim.divergence_distance_m
-    dt = exp.sim.step_s
-    substeps = exp.substeps_per_tick
-    tick = substeps * dt
-    heartbeat_every = max(1, round(exp.link.rate_hz / exp.link.heartbeat_hz))
-    n_ticks = math.ceil(exp.sim.duration_s / tick - 1e-9)
-    progress_every = max(1, round(1.0 / tick))  # report about once per simulated second
-
-    acc = MetricsAccumulator(exp.obstacles)
-    rows: list[tuple[float, ...]] = []
-    held: dict[int, Command] = {}
-    termination = Termination.TIME_LIMIT
-    landing_time: float | None = None
-    collision: str | None = None
-    t = 0.0
-    uav, ugv = parts.uav, parts.ugv
-    acc.check_clearance(uav.position_m, ugv.position_m)
-
-    for k in range(n_ticks):
-        t = k * tick
-        heartbeat = k % heartbeat_every == 0
-        for endpoint in vehicle_links:
-            link.transmit(endpoint, endpoint.telemetry_packets(t, heartbeat), t)
-        if transport is not None:
-            held.update(transport.exchange(t))
-        for endpoint in parts.controllers:
-            commands = endpoint.controller.update(t, endpoint.known)
-            # packed in the order sent: each packet takes the endpoint's next sequence number
-            packets = [endpoint.heartbeat_packet()] if heartbeat else []
-            packets += endpoint.command_packets(commands, t)
-            link.transmit(endpoint, packets, t)
-            for command in commands:
-                held[command.target_system] = command
-        rows.append(_row(t, uav.position_m, ugv.position_m, ugv.state[2], rx, ry,
-                         held.get(ugv_id), held.get(uav_id)))
-        ugv_cmd, uav_cmd = held.get(ugv_id), held.get(uav_id)
-        ugv_fb, ugv_tot = (ugv_cmd.feedback, ugv_cmd.total) if ugv_cmd else (_ZERO, _ZERO)
-        uav_fb, uav_tot = (uav_cmd.feedback, uav_cmd.total) if uav_cmd else (_ZERO, _ZERO)
-
-        ended = False
-        for j in range(substeps):
-            pa0, pg0 = uav.position_m, ugv.position_m
-            uav.step(dt)
-            ugv.step(dt)
-            t = k * tick + (j + 1) * dt
-            pa, pg = uav.position_m, ugv.position_m
-            acc.add_efforts(dt, ugv_fb, ugv_tot, uav_fb, uav_tot)
-            acc.add_motion(pa0, pa, pg0, pg)
-            if not (uav.is_finite() and ugv.is_finite()) or max(map(abs, (*pa, *pg))) > bound:
-                termination, ended = Termination.DIVERGED, True
-                break
-            collision = acc.check_clearance(pa, pg)
-            if collision is not None:
-                termination, ended = Termination.COLLISION, True
-                break
-            if math.hypot(pa[0] - pg[0], pa[1] - pg[1]) < xy_tol and abs(pa[2] - landing_z) < z_tol:
-                termination, landing_time, ended = Termination.LANDED, t, True
-                break
-        if progress is not None and (ended or k % progress_every == 0):
-            progress(t, exp.sim.duration_s)
-        if ended:
+        transport.start(run)
+    stepped = transport is not None or (plugin is not None and not plugin.compiled)
+    update = plugin.update if plugin is not None else no_update
+    k = 0
+    while k < n_ticks:
+        k = _step_ticks(run, k, min(n_ticks, k + per_call), transport) if stepped else \
+            int(T.run_ticks(run.world, k, min(n_ticks, k + per_call), update))
+        run.flush()
+        if progress is not None:
+            progress(float(run.world.g[Globals.end_s]), exp.sim.duration_s)
+        if run.world.gi[GlobalInts.termination] != RUNNING:
             break
+    end_s = float(run.world.g[Globals.end_s])
+    termination = termination_of(run.world)
     if transport is not None:
-        transport.finish(t, termination)
-
-    descent_start = next((c.controller.descent_started_s for c in parts.controllers
-                          if c.controller.descent_started_s is not None), None)
-    return finish_run(
-        exp, choice, termination, t, landing_time, descent_start, collision, acc, uav.position_m,
-        ugv.position_m, rows, link.packets,
-        parts.uav_link.setpoints_accepted + parts.ugv_link.setpoints_accepted,
-        sum(parts.uav_link.setpoints_rejected.values()) + sum(parts.ugv_link.setpoints_rejected.values()),
-    )
+        transport.finish(run, end_s, termination)
+        run.flush()
+    return build_result(run, str(choice), termination, end_s)
 
 
-def finish_run(
-    exp: Experiment, choice: ControllerChoice | ExternalController, termination: Termination, end_time_s: float,
-    landing_time: float | None, descent_start: float | None, collision: str | None,
-    acc: MetricsAccumulator, pa: Vec3, pg: Vec3, rows: Sequence[tuple[float, ...]], packets: int,
-    accepted: int, rejected: int,
-) -> RunResult:
-    """The RunResult of a finished loop (either engine), from its accumulators and final positions."""
-    rx, ry, _ = exp.rendezvous.point_m
-    finite = termination is not Termination.DIVERGED
-    metrics = RunMetrics(
-        termination=termination, end_time_s=end_time_s, landing_time_s=landing_time,
-        descent_start_s=descent_start,
-        effort_ugv_controller=acc.effort_ugv_controller, effort_ugv_total=acc.effort_ugv_total,
-        effort_uav_controller=acc.effort_uav_controller, effort_uav_total=acc.effort_uav_total,
-        distance_ugv_m=acc.distance_ugv_m, distance_uav_m=acc.distance_uav_m,
-        final_uav_to_rendezvous_m=math.hypot(pa[0] - rx, pa[1] - ry) if finite else math.nan,
-        final_ugv_to_rendezvous_m=math.hypot(pg[0] - rx, pg[1] - ry) if finite else math.nan,
-        final_separation_m=math.hypot(pa[0] - pg[0], pa[1] - pg[1]) if finite else math.nan,
-        final_uav_altitude_m=pa[2],
-        min_clearance_uav_m=tuple(acc.min_clearance_uav),
-        min_clearance_ugv_m=tuple(acc.min_clearance_ugv),
-        collision=collision,
-    )
-    return RunResult(exp, choice, metrics, rows, packets, accepted, rejected)
+def _step_ticks(run: EngineRun, k: int, k_end: int, transport: Transport | None) -> int:
+    """Ticks k .. k_end - 1 phase by phase (a live peer, or a plain-Python controller)."""
+    w, plugin = run.world, run.plugin
+    while k < k_end and run.room_for_tick():
+        run.begin_tick(k)
+        if transport is not None:
+            transport.exchange(run, k, float(T.tick_time(w, k)))
+        if plugin is not None and plugin.compiled:
+            T.controllers_tick(w, k, plugin.update)
+        elif plugin is not None:
+            t = float(T.tick_time(w, k))
+            for c in range(w.ci.shape[0]):
+                heard, commands = w.ci[c, ControllerInts.n_heard], w.ci[c, ControllerInts.n_commands]
+                count = plugin.update(t, int(w.ci[c, ControllerInts.role]), w.known[c, :heard], w.cparams[c],
+                                      w.memory[c], w.obstacles, w.out[c, :commands])
+                T.send_commands(w, c, k, int(count))
+        k += 1
+        if T.end_tick(w, k - 1) != RUNNING:
+            break
+    return k
 
 
-def _row(t: float, pa: Vec3, pg: Vec3, heading: float, rx: float, ry: float,
-         ugv_cmd: Command | None, uav_cmd: Command | None) -> tuple[float, ...]:
-    gu, go = (ugv_cmd.feedback, ugv_cmd.avoidance) if ugv_cmd else (_ZERO, _ZERO)
-    au, ao = (uav_cmd.feedback, uav_cmd.avoidance) if uav_cmd else (_ZERO, _ZERO)
-    return (
-        t, pa[0], pa[1], pa[2], pg[0], pg[1], heading,
-        pa[0] - pg[0], pa[1] - pg[1], rx - pg[0], ry - pg[1],
-        gu[0], gu[1], go[0], go[1], au[0], au[1], au[2], ao[0], ao[1], ao[2],
-    )
-
-
-__all__ = ["TIMESERIES_COLUMNS", "ControllerChoice", "Engine", "ExternalController", "RunResult", "SetpointKind",
-           "Transport", "simulate", "simulate_plain"]
+__all__ = ["EXTERNAL", "TIMESERIES_COLUMNS", "ControllerChoice", "EngineRun", "RunResult", "Transport", "simulate"]

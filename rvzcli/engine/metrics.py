@@ -2,7 +2,8 @@
 
 Efforts follow eq. (24), u_T = integral over [0, T] of (u_x^2 + u_y^2) dt, with T the end of the run
 (the landing time when it lands). The integrand is the command each vehicle holds (zero-order hold
-between link ticks), integrated at the plant step. Two readings are kept because the paper does not
+between link ticks), integrated at the plant step (rvzcli.engine.tick.step_vehicle). Two readings are
+kept because the paper does not
 say which it means: `effort_*_total` integrates the command actually applied, u_i + u_oa, which
 eq. (15) / (18) call "the total control input" (the reading rvz compares with Tables I-II), and
 `effort_*_controller` the controller's own term alone (u_i of eq. 16-17 / v_i of eq. 13-14).
@@ -12,12 +13,8 @@ For the UAV only the horizontal (x, y) components enter, as eq. (24) is written.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
-
-from rvzcli.control.avoidance import Obstacle
-from rvzcli.core.signals import Vec3
 
 
 class Termination(Enum):
@@ -27,6 +24,7 @@ class Termination(Enum):
     TIME_LIMIT = "time limit: [sim] duration_s reached before landing"
     COLLISION = "collision: a vehicle came within an obstacle's radius of its centre"
     DIVERGED = "diverged: a state became non-finite or left [sim] divergence_distance_m"
+    UNREPRESENTABLE = "diverged: a value is not representable on the wire (MAVLink float32 or integer field)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,8 +54,20 @@ class RunMetrics:
     min_clearance_uav_m: tuple[float, ...]
     min_clearance_ugv_m: tuple[float, ...]
     collision: str | None = None
+    detail: str | None = None  # where the termination happened, when the message alone does not say
+    pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
 
     def rows(self) -> list[Metric]:
+        """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
+        pair's with the prefix pairN_ (N from 1, in the order of the file's UAVs)."""
+        if not self.pairs:
+            return self.pair_rows()
+        rows = self.pair_rows()[:3]
+        for i, pair in enumerate(self.pairs):
+            rows += [Metric(f"pair{i + 1}_{m.name}", m.value, m.unit, m.description) for m in pair.pair_rows()]
+        return rows
+
+    def pair_rows(self) -> list[Metric]:
         nan = math.nan
         rows = [
             Metric("termination", self.termination.name.lower(), "", self.termination.value),
@@ -94,47 +104,3 @@ class RunMetrics:
         return rows
 
 
-def _sq_xy(v: Vec3) -> float:
-    return v[0] * v[0] + v[1] * v[1]
-
-
-@dataclass(slots=True)
-class MetricsAccumulator:
-    """Integrates efforts and path lengths and tracks clearances, one plant step at a time."""
-
-    obstacles: Sequence[Obstacle]
-    effort_ugv_controller: float = 0.0
-    effort_ugv_total: float = 0.0
-    effort_uav_controller: float = 0.0
-    effort_uav_total: float = 0.0
-    distance_ugv_m: float = 0.0
-    distance_uav_m: float = 0.0
-    min_clearance_uav: list[float] = field(default_factory=list)
-    min_clearance_ugv: list[float] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        self.min_clearance_uav = [math.inf] * len(self.obstacles)
-        self.min_clearance_ugv = [math.inf] * len(self.obstacles)
-
-    def add_efforts(self, dt: float, ugv_feedback: Vec3, ugv_total: Vec3, uav_feedback: Vec3,
-                    uav_total: Vec3) -> None:
-        self.effort_ugv_controller += _sq_xy(ugv_feedback) * dt
-        self.effort_ugv_total += _sq_xy(ugv_total) * dt
-        self.effort_uav_controller += _sq_xy(uav_feedback) * dt
-        self.effort_uav_total += _sq_xy(uav_total) * dt
-
-    def add_motion(self, uav_before: Vec3, uav_after: Vec3, ugv_before: Vec3, ugv_after: Vec3) -> None:
-        self.distance_uav_m += math.dist(uav_before, uav_after)
-        self.distance_ugv_m += math.dist(ugv_before, ugv_after)
-
-    def check_clearance(self, uav: Vec3, ugv: Vec3) -> str | None:
-        """Update the least clearances; name the first collision, if any."""
-        hit = None
-        for i, o in enumerate(self.obstacles):
-            for who, p, mins in (("UAV", uav, self.min_clearance_uav), ("UGV", ugv, self.min_clearance_ugv)):
-                c = math.dist(p, o.position_m) - o.radius_m
-                if c < mins[i]:
-                    mins[i] = c
-                if c < 0.0 and hit is None:
-                    hit = f"{who} entered obstacle {i + 1}"
-        return hit

@@ -1,6 +1,6 @@
 """What a vehicle answers to the ground stations and controllers beyond the process.
 
-The loop sends HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE (VehicleEndpoint). Over a live link a
+The engine sends HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE and GLOBAL_POSITION_INT. Over a live link a
 vehicle also sends SYS_STATUS (1 Hz unless a peer asks otherwise) and answers, to the peer that
 asked:
 
@@ -23,14 +23,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli import __version__
 from rvzcli.core.signals import VehicleKind
-from rvzcli.link.bus import message_id
-from rvzcli.link.endpoints import VEHICLE_COMPONENT, VehicleEndpoint, pack
 from rvzcli.live.udp import Peer
+
+VEHICLE_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1
+
+
+class VehicleLink(Protocol):
+    """A vehicle's side of the live link, as its services need it."""
+
+    system_id: int
+    kind: VehicleKind
+    mav: mavlink2.MAVLink  # pymavlink's encoder for this vehicle's system and component
+
+    def pack(self, message: mavlink2.MAVLink_message) -> bytes:
+        """The message as a packet of this vehicle, with its next sequence number."""
+
+    def latest(self, msg_id: int) -> bytes | None:
+        """A fresh copy (new sequence number) of the vehicle's latest packet of msg_id, if it sent one."""
 
 M = mavlink2
 SYS_STATUS_DEFAULT_INTERVAL_S = 1.0  # MAVLink convention for SYS_STATUS, as HEARTBEAT
@@ -67,7 +82,7 @@ def _software_version() -> int:
 class VehicleServices:
     """The answering side of one vehicle's autopilot on a live link."""
 
-    def __init__(self, endpoint: VehicleEndpoint, tick_s: float, heartbeat_interval_s: float) -> None:
+    def __init__(self, endpoint: VehicleLink, tick_s: float, heartbeat_interval_s: float) -> None:
         self.endpoint = endpoint
         self.system_id = endpoint.system_id
         self.tick_s = tick_s
@@ -121,19 +136,18 @@ class VehicleServices:
     # ------------------------------------------------------------------------------- messages
 
     def sys_status_packet(self, received: int, malformed: int) -> bytes:
-        controls = _CONTROLS[self.endpoint.vehicle.kind]
+        controls = _CONTROLS[self.endpoint.kind]
         drop_rate = round(10000 * malformed / received) if received else 0  # c%
-        return pack(self.endpoint.mav, self.endpoint.mav.sys_status_encode(
+        return self.endpoint.pack(self.endpoint.mav.sys_status_encode(
             controls, controls, _HEALTHY, 0, 0xFFFF, -1, -1, min(drop_rate, 10000), malformed & 0xFFFF,
             0, 0, 0, 0))
 
     def statustext_packet(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> bytes:
-        return pack(self.endpoint.mav,
-                    self.endpoint.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+        return self.endpoint.pack(self.endpoint.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def _autopilot_version(self) -> bytes:
         zeros8 = [0] * 8
-        return pack(self.endpoint.mav, self.endpoint.mav.autopilot_version_encode(
+        return self.endpoint.pack(self.endpoint.mav.autopilot_version_encode(
             _CAPABILITIES, _software_version(), 0, 0, 0, zeros8, zeros8, zeros8, 0, 0, self.system_id,
         ))
 
@@ -143,10 +157,10 @@ class VehicleServices:
         else:
             interval = self.interval_s(peer, msg_id)
             interval_us = -1 if interval == math.inf else round(interval * 1e6)
-        return pack(self.endpoint.mav, self.endpoint.mav.message_interval_encode(msg_id, interval_us))
+        return self.endpoint.pack(self.endpoint.mav.message_interval_encode(msg_id, interval_us))
 
     def _param_value(self) -> bytes:
-        return pack(self.endpoint.mav, self.endpoint.mav.param_value_encode(
+        return self.endpoint.pack(self.endpoint.mav.param_value_encode(
             PARAM_NAME, float(self.system_id), M.MAV_PARAM_TYPE_INT32, 1, 0))
 
     def _one_message(self, msg_id: int, peer: Peer, time_s: float, param2: float) -> list[bytes] | None:
@@ -156,9 +170,9 @@ class VehicleServices:
             return [self._message_interval(peer, int(param2))]
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             return [self.sys_status_packet(0, 0)]
-        if msg_id in self.streamed:  # what the loop sends: encode it afresh from the vehicle's state now
-            fresh = self.endpoint.telemetry_packets(time_s, heartbeat=msg_id == M.MAVLINK_MSG_ID_HEARTBEAT)
-            return [p for p in fresh if message_id(p) == msg_id]
+        if msg_id in self.streamed:  # what the engine sends: its latest, with a new sequence number
+            fresh = self.endpoint.latest(msg_id)
+            return [fresh] if fresh is not None else None
         return None
 
     # ------------------------------------------------------------------------------- requests
@@ -177,7 +191,7 @@ class VehicleServices:
             self._data_stream(message, peer)
             return []
         if msg_id == M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST:
-            return [pack(self.endpoint.mav, self.endpoint.mav.mission_count_encode(
+            return [self.endpoint.pack(self.endpoint.mav.mission_count_encode(
                 message.get_srcSystem(), message.get_srcComponent(), 0, message.mission_type,
             ))]
         if msg_id == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
@@ -196,7 +210,7 @@ class VehicleServices:
             self.commands_accepted += 1
         else:
             self.commands_refused += 1
-        ack = pack(self.endpoint.mav, self.endpoint.mav.command_ack_encode(
+        ack = self.endpoint.pack(self.endpoint.mav.command_ack_encode(
             command, result, 0, 0, message.get_srcSystem(), message.get_srcComponent()))
         return [ack, *(extra or [])]
 

@@ -21,26 +21,25 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.config.experiment import Experiment
-from rvzcli.control.base import Command
 from rvzcli.core.errors import RvzError
-from rvzcli.core.signals import Vec3
-from rvzcli.engine.loop import Participants
+from rvzcli.core.signals import VehicleKind
+from rvzcli.engine.layout import GlobalInts
+from rvzcli.engine.loop import EngineRun
 from rvzcli.engine.metrics import Termination
-from rvzcli.link.bus import Link, message_id
-from rvzcli.link.endpoints import REFUSAL_REASONS, VehicleEndpoint, time_boot_ms
+from rvzcli.engine.results import VehicleStats, vehicle_stats
+from rvzcli.engine.world import VEHICLE_COMPONENT
 from rvzcli.link.signing import SignatureCheck
 from rvzcli.live.services import VehicleServices
 from rvzcli.live.udp import Direction, Framer, Peer, UdpPort, is_unknown
-from rvzcli.onboard.failsafe import LostLinkFailsafe
+from rvzcli.onboard.state import REFUSAL_REASONS, VehicleInts
 
-_NAN3: Vec3 = (math.nan, math.nan, math.nan)
 FIRST_ANSWER_RESEND_S = 1.0  # lock-step, until a controller first answers: resend the tick's telemetry
 
 
@@ -67,16 +66,42 @@ class LiveOptions:
         return "as fast as possible" if math.isinf(self.speed) else f"real time x{self.speed:g}"
 
 
-@dataclass(frozen=True, slots=True)
-class ReceivedCommand(Command):
-    """A setpoint as a vehicle obeys it from an external controller. The wire carries only the whole
-    command, so the split into the controller's term and the virtual force is unknown (NaN)."""
+def time_boot_ms(time_s: float) -> int:
+    return round(time_s * 1000.0) & 0xFFFFFFFF
 
-    applied: Vec3
 
-    @property
-    def total(self) -> Vec3:
-        return self.applied
+def message_id(packet: bytes) -> int:
+    """The message id in a MAVLink 2 (0xFD) or MAVLink 1 (0xFE) packet header."""
+    if packet[0] == mavlink2.PROTOCOL_MARKER_V2:
+        return packet[7] | packet[8] << 8 | packet[9] << 16
+    return packet[5]
+
+
+class EngineVehicleLink:
+    """One engine vehicle as its live services see it: pymavlink packs their answers, with the
+    sequence numbers the engine keeps for the vehicle, so a ground station sees one numbered stream."""
+
+    def __init__(self, run: EngineRun, index: int) -> None:
+        vehicle = run.vehicles[index]
+        self.run, self.index = run, index
+        self.system_id = vehicle.system_id
+        self.kind = VehicleKind.UAV if vehicle.name == "uav" else VehicleKind.UGV
+        self.mav = mavlink2.MAVLink(None, srcSystem=vehicle.system_id, srcComponent=VEHICLE_COMPONENT)
+        self._latest: dict[int, bytes] = {}
+        self._parser = mavlink2.MAVLink(None)
+
+    def pack(self, message: mavlink2.MAVLink_message) -> bytes:
+        self.mav.seq = self.run.next_seq(self.index)
+        return message.pack(self.mav)
+
+    def saw(self, packet: bytes) -> None:
+        self._latest[message_id(packet)] = packet
+
+    def latest(self, msg_id: int) -> bytes | None:
+        packet = self._latest.get(msg_id)
+        if packet is None:
+            return None
+        return self.pack(self._parser.decode(bytearray(packet)))
 
 
 class LiveTransport:
@@ -84,32 +109,26 @@ class LiveTransport:
 
     def __init__(self, exp: Experiment, port: UdpPort, options: LiveOptions, external: bool,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self.exp = exp
-        self.port = port
-        self.options = options
-        self.external = external
-        self.clock = clock
+        self.exp, self.port, self.options, self.external, self.clock = exp, port, options, external, clock
         self.tick_s = exp.substeps_per_tick * exp.sim.step_s
         self.framer = Framer()
-        self.link: Link | None = None
-        self.vehicles: dict[int, VehicleEndpoint] = {}
+        self.run: EngineRun | None = None
+        self.links: dict[int, EngineVehicleLink] = {}  # by system id
         self.services: dict[int, VehicleServices] = {}
-        self.failsafes: dict[int, LostLinkFailsafe] = {}
+        self.signature_check: SignatureCheck | None = None
         self._pending: list[tuple[bytes, Peer]] = []
+        self._k = 0
         self._now_s = 0.0
-        self._tick_packets: list[bytes] = []  # the vehicles' packets of the current tick (lock-step)
-        self._tick_packets_s = -1.0
+        self._tick_packets: list[bytes] = []  # the vehicles' packets of the current tick (lock-step resends)
         self._answered: set[int] = set()
         self._answered_ever: set[int] = set()
         self._silent: set[int] = set()  # lock-step: an answer timed out; not waited for until it is back
         self._wall_start = 0.0
         self._wall_end: float | None = None
         self.end_s = 0.0
-        # counters for the report
         self.packets_in = 0
         self.malformed = 0
         self.unknown_messages = 0
-        self.setpoints_unknown_target = 0
         self.unanswered_ticks = 0
         self.peer_systems: set[int] = set()
 
@@ -129,58 +148,52 @@ class LiveTransport:
                                 f"{self.options.connect_timeout_s:g} s (see --connect-timeout)")
             self._pending.extend(self.port.receive(remaining))
 
-    def start(self, link: Link, parts: Participants) -> None:
-        self.link = link
+    def start(self, run: EngineRun) -> None:
+        self.run = run
         heartbeat_interval = 1.0 / self.exp.link.heartbeat_hz
-        for endpoint in (parts.uav_link, parts.ugv_link):
-            self.vehicles[endpoint.system_id] = endpoint
-            self.services[endpoint.system_id] = VehicleServices(endpoint, self.tick_s, heartbeat_interval)
-            if self.external:
-                if self.options.signing_key is not None:
-                    endpoint.signature_check = SignatureCheck(self.options.signing_key)
-                self.failsafes[endpoint.system_id] = LostLinkFailsafe(
-                    endpoint, self.exp.link.lost_link_timeout_s, self.exp.link.lost_link_brake_1_s)
+        for vehicle in run.vehicles:
+            link = EngineVehicleLink(run, vehicle.index)
+            self.links[vehicle.system_id] = link
+            self.services[vehicle.system_id] = VehicleServices(link, self.tick_s, heartbeat_interval)
+        if self.external and self.options.signing_key is not None:
+            self.signature_check = SignatureCheck(self.options.signing_key)
         for svc in self.services.values():  # STATUSTEXT carries 50 characters
-            link.transmit(svc.endpoint, [svc.statustext_packet(
-                f"rvz: {self.exp.name[:20]} started, {self.options.describe()}")], 0.0)
+            self._send_own(svc.statustext_packet(f"rvz: {self.exp.name[:20]} started, {self.options.describe()}"))
         self._wall_start = self.clock()
 
-    # ------------------------------------------------------------------------------ per tick
+    def _send_own(self, packet: bytes) -> None:
+        """A vehicle's own packet beyond the tick's telemetry: logged and sent to every peer."""
+        assert self.run is not None
+        self.run.log(packet, self._k)
+        self._forward(packet)
 
-    def forward(self, packet: bytes, time_s: float) -> None:
+    def _forward(self, packet: bytes) -> None:
         source = packet[5] if packet[0] == mavlink2.PROTOCOL_MARKER_V2 else packet[3]
         services = self.services.get(source)
         if services is None:  # only the vehicles' own packets go out; controllers stay in the process
             return
-        if time_s != self._tick_packets_s:
-            self._tick_packets, self._tick_packets_s = [], time_s
-        self._tick_packets.append(packet)
+        self.links[source].saw(packet)
         msg_id = message_id(packet)
         for peer in self.port.peers:
-            if services.admit(peer, msg_id, time_s):
+            if services.admit(peer, msg_id, self._now_s):
                 self.port.send(packet, peer)
 
-    def exchange(self, time_s: float) -> Mapping[int, Command]:
-        assert self.link is not None, "start() first"
-        self._now_s = time_s
+    # ------------------------------------------------------------------------------ per tick
+
+    def exchange(self, run: EngineRun, k: int, time_s: float) -> None:
+        self._k, self._now_s = k, time_s
+        self._tick_packets = [p for p in run.tick_packets() if (p[5] if p[0] == 0xFD else p[3]) in self.services]
+        for packet in self._tick_packets:
+            self._forward(packet)
         for svc in self.services.values():
             if svc.sys_status_due(time_s, self.port.peers):
-                self.link.transmit(svc.endpoint, [svc.sys_status_packet(self.packets_in, self.malformed)], time_s)
+                self._send_own(svc.sys_status_packet(self.packets_in, self.malformed))
         pending, self._pending = self._pending, []
         self._take_in(pending)
         if self.options.pacing is Pacing.LOCKSTEP:
-            self._wait_for_answers(time_s)
+            self._wait_for_answers()
         else:
             self._wait_until(self._wall_start + (time_s + self.tick_s) / self.options.speed)
-        if not self.external:
-            return {}
-        held: dict[int, Command] = {}
-        for system_id, failsafe in self.failsafes.items():
-            endpoint = self.vehicles[system_id]
-            setpoint = failsafe.update(time_s) or endpoint.last_setpoint
-            if setpoint is not None:
-                held[system_id] = ReceivedCommand(system_id, setpoint.kind, _NAN3, _NAN3, setpoint.vector)
-        return held
 
     def _wait_until(self, deadline: float) -> None:
         while True:
@@ -189,10 +202,13 @@ class LiveTransport:
             if remaining <= 0:
                 return
 
-    def _wait_for_answers(self, time_s: float) -> None:
+    def _waited_for(self) -> set[int]:
+        return set(self.links) - self._silent if self.external else set()
+
+    def _wait_for_answers(self) -> None:
         self._answered = set()
         self._take_in(self.port.receive(0.0))
-        waiting = set(self.failsafes) - self._silent  # a holding vehicle's controller may still answer
+        waiting = self._waited_for()  # a holding vehicle's controller may still answer
         first = not waiting <= self._answered_ever
         now = self.clock()
         deadline = now + (self.options.connect_timeout_s if first else self.options.answer_timeout_s)
@@ -224,58 +240,50 @@ class LiveTransport:
                     self._handle(piece.data, piece.message, peer)
 
     def _handle(self, packet: bytes, message: mavlink2.MAVLink_message, peer: Peer) -> None:
-        assert self.link is not None
-        t = self._now_s
+        assert self.run is not None
         self.packets_in += 1
         if is_unknown(message):
             self.unknown_messages += 1
-            self.link.inject([packet], t)
+            self.run.log(packet, self._k)
             return
         self.peer_systems.add(message.get_srcSystem())
-        endpoint = None
         if message.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            endpoint = self._note_setpoint(message)
-        obeyed_before = endpoint.setpoints_accepted if endpoint is not None else 0
-        self.link.inject([packet], t)
-        if endpoint is not None and endpoint.setpoints_accepted > obeyed_before:
-            # Only a setpoint the vehicle obeyed answers a tick: a refused one (unsigned, stamped ahead, ...)
-            # must not let lock-step move on while the rest of the controller's answer is still in flight.
-            self._silent.discard(message.target_system)
-            if message.time_boot_ms == time_boot_ms(self._now_s):
-                self._answered.add(message.target_system)
+            self._setpoint(packet, message)
+        else:
+            self.run.log(packet, self._k)
         for svc in self.services.values():
             if svc.addressed(message):
-                responses = svc.answer(message, peer, t)
-                if responses:
-                    self.link.inject(responses, t)
-                    for response in responses:
-                        self.port.send(response, peer)
+                for response in svc.answer(message, peer, self._now_s):
+                    self.run.log(response, self._k)
+                    self.port.send(response, peer)
 
-    def _note_setpoint(self, message: mavlink2.MAVLink_message) -> VehicleEndpoint | None:
-        """The vehicle a setpoint from one of its controllers is for (None: unknown target or source)."""
+    def _setpoint(self, packet: bytes, message: mavlink2.MAVLink_message) -> None:
+        """Into the engine, which checks and obeys it; only an obeyed setpoint stamped with this tick
+        answers it (a refused one must not let lock-step move on while the good one is in flight)."""
+        assert self.run is not None
         target = message.target_system
-        endpoint = self.vehicles.get(target)
-        if endpoint is None:
-            self.setpoints_unknown_target += 1
-            return None
-        sources = endpoint.allowed_sources
-        if sources is None or message.get_srcSystem() in sources:
+        if target in self.links and self.run.world.allowed[self.links[target].index, message.get_srcSystem()]:
             self._answered_ever.add(target)  # the controller is there (whether or not the vehicle obeys it)
-            return endpoint
-        return None
+        verdict = 0
+        if self.signature_check is not None and (reason := self.signature_check(message)) is not None:
+            verdict = REFUSAL_REASONS.index(reason) + 1
+        if self.run.inject(packet, self._k, verdict) >= 0:
+            self._silent.discard(target)
+            if message.time_boot_ms == time_boot_ms(self._now_s):
+                self._answered.add(target)
 
     # ------------------------------------------------------------------------------- the end
 
-    def finish(self, time_s: float, termination: Termination) -> None:
-        assert self.link is not None
-        self.end_s = time_s
-        self._wall_end = self.clock()
+    def finish(self, run: EngineRun, time_s: float, termination: Termination) -> None:
+        self.end_s, self._wall_end = time_s, self.clock()
         outcome = termination.value.split(":")[0]
         for svc in self.services.values():
-            self.link.transmit(svc.endpoint, [
-                svc.statustext_packet(f"rvz: run ended at t = {time_s:.2f} s: {outcome}"),
-                svc.endpoint.heartbeat_packet(mavlink2.MAV_STATE_POWEROFF),
-            ], time_s)
+            self._send_own(svc.statustext_packet(f"rvz: run ended at t = {time_s:.2f} s: {outcome}"))
+            link = self.links[svc.system_id]
+            gi = run.world.gi
+            self._send_own(link.pack(link.mav.heartbeat_encode(
+                int(run.world.vi[link.index, VehicleInts.mav_type]), int(gi[GlobalInts.vehicle_autopilot]),
+                int(gi[GlobalInts.vehicle_base_mode]), 0, mavlink2.MAV_STATE_POWEROFF)))
 
     @property
     def wall_time_s(self) -> float:
@@ -283,8 +291,9 @@ class LiveTransport:
 
     # ------------------------------------------------------------------------------- report
 
-    def _name(self, system_id: int) -> str:
-        return self.vehicles[system_id].vehicle.kind.value
+    def _stats(self) -> list[VehicleStats]:
+        assert self.run is not None
+        return vehicle_stats(self.run)
 
     def metric_rows(self) -> list[tuple[str, object, str, str]]:
         rows: list[tuple[str, object, str, str]] = [
@@ -298,7 +307,7 @@ class LiveTransport:
              "(each run of them counted once)"),
             ("link_unknown_messages", self.unknown_messages, "", "received packets of message ids outside "
              "the common dialect (logged, not read)"),
-            ("setpoints_to_unknown_system", self.setpoints_unknown_target, "",
+            ("setpoints_to_unknown_system", self._unknown_target(), "",
              "SET_POSITION_TARGET_LOCAL_NED addressed to a system id that is not a vehicle"),
         ]
         if self.options.pacing is Pacing.LOCKSTEP:
@@ -308,23 +317,25 @@ class LiveTransport:
         refused = sum(s.commands_refused for s in self.services.values())
         rows += [("commands_accepted", answered, "", "COMMAND_LONG/INT requests the vehicles carried out"),
                  ("commands_refused", refused, "", "commands answered MAV_RESULT_UNSUPPORTED or DENIED")]
-        for system_id, endpoint in self.vehicles.items():
-            name = self._name(system_id)
-            rows.append((f"setpoints_late_{name}", endpoint.setpoints_late, "",
-                         f"setpoints the {name.upper()} obeyed one or more ticks after the telemetry they answer"))
+        for s in self._stats():
+            rows.append((f"setpoints_late_{s.name}", s.late, "",
+                         f"setpoints the {s.name.upper()} obeyed one or more ticks after the telemetry they answer"))
             for reason in REFUSAL_REASONS:
-                rows.append((f"setpoints_refused_{name}_{_slug(reason)}", endpoint.setpoints_rejected[reason], "",
-                             f"setpoints the {name.upper()} refused: {reason}"))
-        for system_id, failsafe in self.failsafes.items():
-            name = self._name(system_id)
-            first = failsafe.episodes[0].start_s if failsafe.episodes else math.nan
-            rows += [
-                (f"lost_link_holds_{name}", len(failsafe.episodes), "",
-                 f"times the {name.upper()} held after [link] lost_link_timeout_s without a setpoint"),
-                (f"lost_link_first_s_{name}", first, "s", "when the first hold began (NaN: never)"),
-                (f"lost_link_held_s_{name}", failsafe.held_s(self.end_s), "s", "simulated time spent holding"),
-            ]
+                rows.append((f"setpoints_refused_{s.name}_{_slug(reason)}", s.refused[reason], "",
+                             f"setpoints the {s.name.upper()} refused: {reason}"))
+        if self.external:
+            for s in self._stats():
+                rows += [
+                    (f"lost_link_holds_{s.name}", s.holds, "",
+                     f"times the {s.name.upper()} held after [link] lost_link_timeout_s without a setpoint"),
+                    (f"lost_link_first_s_{s.name}", s.first_hold_s, "s", "when the first hold began (NaN: never)"),
+                    (f"lost_link_held_s_{s.name}", s.held_s, "s", "simulated time spent holding"),
+                ]
         return rows
+
+    def _unknown_target(self) -> int:
+        assert self.run is not None
+        return int(self.run.world.gi[GlobalInts.unknown_target])
 
     def summary_rows(self) -> list[tuple[str, str, str]]:
         """(label, value, unit) rows for the run's summary table."""
@@ -336,28 +347,23 @@ class LiveTransport:
              f"{self.port.datagrams_sent} / {self.packets_in} / {self.malformed}", ""),
             ("simulated / wall-clock time", f"{rate:.2f}", "x"),
         ]
-        if self.setpoints_unknown_target:
-            rows.append(("setpoints to unknown systems", str(self.setpoints_unknown_target), ""))
+        if self._unknown_target():
+            rows.append(("setpoints to unknown systems", str(self._unknown_target()), ""))
         if self.options.pacing is Pacing.LOCKSTEP:
             rows.append(("lock-step ticks unanswered", str(self.unanswered_ticks), ""))
-        for system_id, endpoint in self.vehicles.items():
-            name = self._name(system_id).upper()
-            refusals = ", ".join(f"{r} {n}" for r in REFUSAL_REASONS if (n := endpoint.setpoints_rejected[r]))
+        for s in self._stats():
+            name = s.name.upper()
+            refusals = ", ".join(f"{r} {n}" for r in REFUSAL_REASONS if (n := s.refused[r]))
             rows.append((f"setpoints {name}: obeyed / late / refused",
-                         f"{endpoint.setpoints_accepted} / {endpoint.setpoints_late} / "
-                         f"{sum(endpoint.setpoints_rejected.values())}", ""))
+                         f"{s.accepted} / {s.late} / {sum(s.refused.values())}", ""))
             if refusals:
                 rows.append((f"  {name} refused", refusals, ""))
-        for system_id, failsafe in self.failsafes.items():
-            name = self._name(system_id).upper()
-            if failsafe.episodes:
-                value = (f"{len(failsafe.episodes)} hold(s), first at {failsafe.episodes[0].start_s:.2f} s, "
-                         f"{failsafe.held_s(self.end_s):.2f} s in all")
-            else:
-                value = "never"
-            rows.append((f"lost link {name}", value, ""))
+        if self.external:
+            for s in self._stats():
+                value = (f"{s.holds} hold(s), first at {s.first_hold_s:.2f} s, {s.held_s:.2f} s in all"
+                         if s.holds else "never")
+                rows.append((f"lost link {s.name.upper()}", value, ""))
         return rows
-
 
 def _slug(reason: str) -> str:
     return "_".join(reason.replace("-", " ").replace("_", " ").split())

@@ -8,23 +8,26 @@ property of the plant (terrain, tyres) and need not equal the controller's appro
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+import numpy as np
+from numba import njit
+from numba import types as nt
 
-X, Y, PSI = range(3)
-STATE_SIZE = 3
+from rvzcli.core.layout import end, layout
 
+State = layout("SkidSteerState", ["x", "y", "psi"])
+STATE_SIZE = end(State)
+Params = layout("SkidSteerParams", ["x_icr_m"])
 
-@dataclass(frozen=True, slots=True)
-class SkidSteerParams:
-    x_icr_m: float
-
-
-def initial_state(position_m: tuple[float, float], heading_rad: float) -> list[float]:
-    return [position_m[0], position_m[1], heading_rad]
+f8 = nt.float64
+T3 = nt.UniTuple(f8, 3)
 
 
-def derivative(state: list[float], v_x: float, w: float, p: SkidSteerParams) -> list[float]:
-    """Eq. (8)."""
-    c, s = math.cos(state[PSI]), math.sin(state[PSI])
-    return [c * v_x + p.x_icr_m * s * w, s * v_x - p.x_icr_m * c * w, w]
+def initial_state(position_m: tuple[float, float], heading_rad: float) -> np.ndarray:
+    return np.array([position_m[0], position_m[1], heading_rad])
+
+
+@njit(T3(f8, f8, f8, f8, nt.float64[::1]), cache=True)
+def derivative(c: float, s: float, v_x: float, w: float, p: np.ndarray) -> tuple:
+    """Eq. (8), given c = cos(psi) and s = sin(psi) (the autopilot computes them once for both)."""
+    x_icr = p[Params.x_icr_m]
+    return (c * v_x + x_icr * s * w, s * v_x - x_icr * c * w, w)

@@ -1,59 +1,44 @@
 """What an autopilot does when its setpoints stop: after `[link] lost_link_timeout_s` without an
 obeyed setpoint it holds, the UAV braking to a hover (virtual acceleration -k v, k =
 `[link] lost_link_brake_1_s`, recomputed from its own state every link tick) and the UGV stopping
-(zero velocity). The first setpoint obeyed again ends the hold. Only an external link can go
-silent; the in-process link delivers every setpoint, so `rvz simulate` never needs this.
+(zero velocity). The first setpoint obeyed again ends the hold. It acts in every mode; an in-process
+controller answers every tick, so there it never fires unless the controller stops commanding.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
 
-from rvzcli.core.signals import Setpoint, SetpointKind
-from rvzcli.link.endpoints import VehicleEndpoint
+import numpy as np
+from numba import njit
+
+from rvzcli.models.quadrotor import State
+from rvzcli.onboard.state import KIND_UAV, VehicleFloats, VehicleInts
+
+SP = VehicleFloats.setpoint_x
 
 
-@dataclass(slots=True)
-class LostLinkEpisode:
-    start_s: float  # simulated time the hold began
-    end_s: float | None = None  # when a setpoint was obeyed again (None: still holding at the end)
-
-
-@dataclass(slots=True)
-class LostLinkFailsafe:
-    endpoint: VehicleEndpoint
-    timeout_s: float
-    brake_1_s: float
-    episodes: list[LostLinkEpisode] = field(default_factory=list)
-    _heard_s: float = 0.0  # last time a setpoint was obeyed (the run's start counts as heard)
-    _accepted: int = 0
-
-    @property
-    def holding(self) -> bool:
-        return bool(self.episodes) and self.episodes[-1].end_s is None
-
-    def update(self, time_s: float) -> Setpoint | None:
-        """Call once per link tick after the setpoints arrived; the hold setpoint, if holding."""
-        if self.endpoint.setpoints_accepted != self._accepted:
-            self._accepted = self.endpoint.setpoints_accepted
-            self._heard_s = time_s
-            if self.holding:
-                self.episodes[-1].end_s = time_s
-            return None
-        if not self.holding and time_s - self._heard_s < self.timeout_s - 1e-9:
-            return None
-        if not self.holding:
-            self.episodes.append(LostLinkEpisode(time_s))
-        vehicle = self.endpoint.vehicle
-        if vehicle.accepts is SetpointKind.ACCELERATION:
-            v = vehicle.telemetry(time_s).velocity_m_s
-            hold = Setpoint(SetpointKind.ACCELERATION, (-self.brake_1_s * v[0], -self.brake_1_s * v[1],
-                                                        -self.brake_1_s * v[2]))
-        else:
-            hold = Setpoint(SetpointKind.VELOCITY, (0.0, 0.0, 0.0))
-        vehicle.hold(hold)
-        return hold
-
-    def held_s(self, end_s: float) -> float:
-        """Total simulated time spent holding up to `end_s`."""
-        return sum((e.end_s if e.end_s is not None else end_s) - e.start_s for e in self.episodes)
+@njit(cache=True)
+def update(vf: np.ndarray, vi: np.ndarray, time_s: float, timeout_s: float, brake_1_s: float) -> None:
+    """One vehicle, once per link tick after the setpoints of the tick arrived."""
+    if vi[VehicleInts.accepted] != vi[VehicleInts.accepted_seen]:
+        vi[VehicleInts.accepted_seen] = vi[VehicleInts.accepted]
+        vf[VehicleFloats.heard_s] = time_s
+        if vi[VehicleInts.holding] != 0:
+            vi[VehicleInts.holding] = 0
+            vf[VehicleFloats.held_s] += time_s - vf[VehicleFloats.hold_start_s]
+        return
+    if vi[VehicleInts.holding] == 0 and time_s - vf[VehicleFloats.heard_s] < timeout_s - 1e-9:
+        return
+    if vi[VehicleInts.holding] == 0:
+        vi[VehicleInts.holding] = 1
+        vi[VehicleInts.holds] += 1
+        vf[VehicleFloats.hold_start_s] = time_s
+        if math.isnan(vf[VehicleFloats.first_hold_s]):
+            vf[VehicleFloats.first_hold_s] = time_s
+    if vi[VehicleInts.kind] == KIND_UAV:
+        vf[SP] = -brake_1_s * vf[State.xd]
+        vf[SP + 1] = -brake_1_s * vf[State.yd]
+        vf[SP + 2] = -brake_1_s * vf[State.zd]
+    else:
+        vf[SP] = vf[SP + 1] = vf[SP + 2] = 0.0

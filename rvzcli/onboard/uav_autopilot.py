@@ -2,105 +2,109 @@
 
 The setpoint is the virtual acceleration [v_a,1, v_a,2, v_z] of eq. (4)/(6) in the paper frame.
 Eq. (5) as printed divides by cos(phi) sin(theta), which is singular at hover; the feedback
-linearising thrust is U1 = m (v_z + g) / (cos(phi) cos(theta)), used here.
+linearising thrust is U1 = m (v_z + g) / (cos(phi) cos(theta)), used here. Plant plus autopilot are
+one ODE: the autopilot is a continuous inner loop, evaluated at every Runge-Kutta stage.
+
+A vehicle's parameter row holds the plant's constants (models.quadrotor.Params) followed by the
+autopilot's (`Params` below).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from rvzcli.core.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.core.layout import end, layout
+from rvzcli.core.numerics import remainder
 from rvzcli.models import quadrotor as quad
-from rvzcli.models.integrate import rk4_step
 
-# Beyond this tilt the altitude linearisation loses authority; cap the commanded angles (and the
-# thrust divisor) so a wild setpoint cannot flip the vehicle. Far above anything the paper's gains ask.
+Params = layout("UavAutopilotParams", [
+    "attitude_kp_1_s2", "attitude_kd_1_s",  # PD gains as angular-acceleration gains: torque = I/l (kp e - kd rate)
+    "yaw_kp_1_s2", "yaw_kd_1_s",
+    "yaw_setpoint_rad",  # the heading held (the initial one)
+    "cos_max_tilt", "max_tilt_rad",  # beyond this tilt the altitude linearisation loses authority: cap it
+], start=end(quad.Params))
+PARAMS_SIZE = end(Params)
+
+# Far above anything the paper's gains ask; a wild setpoint cannot flip the vehicle.
 MAX_TILT_RAD = math.radians(35.0)
+TAU = 2.0 * math.pi
+
+f8 = nt.float64
+F8 = nt.float64[::1]
+T12, T6, T4 = nt.UniTuple(f8, 12), nt.UniTuple(f8, 6), nt.UniTuple(f8, 4)
 
 
-@dataclass(frozen=True, slots=True)
-class AttitudeGains:
-    """PD gains of the inner loop, as angular-acceleration gains: torque = I/l * (kp e - kd rate)."""
+def params_row(mass_kg: float, inertia_kg_m2: tuple[float, float, float], arm_length_m: float,
+               gravity_m_s2: float, gains: tuple[float, float, float, float], yaw_rad: float) -> np.ndarray:
+    """The vehicle's parameter row: plant constants, then the autopilot's."""
+    row = np.zeros(PARAMS_SIZE)
+    row[quad.Params.mass_kg], row[quad.Params.arm_length_m], row[quad.Params.gravity_m_s2] = \
+        mass_kg, arm_length_m, gravity_m_s2
+    row[quad.Params.inertia_x_kg_m2], row[quad.Params.inertia_y_kg_m2], row[quad.Params.inertia_z_kg_m2] = \
+        inertia_kg_m2
+    row[Params.attitude_kp_1_s2], row[Params.attitude_kd_1_s], row[Params.yaw_kp_1_s2], row[Params.yaw_kd_1_s] = \
+        gains
+    row[Params.yaw_setpoint_rad] = yaw_rad
+    row[Params.cos_max_tilt], row[Params.max_tilt_rad] = math.cos(MAX_TILT_RAD), MAX_TILT_RAD
+    return row
 
-    kp_1_s2: float
-    kd_1_s: float
-    yaw_kp_1_s2: float
-    yaw_kd_1_s: float
 
-
-def autopilot_inputs(
-    s: list[float], accel: Vec3, yaw_setpoint_rad: float, p: quad.QuadrotorParams, g: AttitudeGains
-) -> tuple[float, float, float, float]:
+@njit(T4(T12, T6, F8, F8), cache=True)
+def inputs(s: tuple, trig: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     """U1..U4 for state `s` and virtual accelerations `accel` = (v_a1, v_a2, v_z)."""
-    phi, theta, psi = s[quad.PHI], s[quad.THETA], s[quad.PSI]
-    tilt = max(math.cos(phi) * math.cos(theta), math.cos(MAX_TILT_RAD))
-    u1 = max(p.mass_kg * (accel[2] + p.gravity_m_s2) / tilt, 0.0)
+    cphi, _, cth, _, cpsi, spsi = trig
+    mass, g = p[quad.Params.mass_kg], p[quad.Params.gravity_m_s2]
+    max_tilt = p[Params.max_tilt_rad]
+    tilt = max(cphi * cth, p[Params.cos_max_tilt])
+    u1 = max(mass * (accel[2] + g) / tilt, 0.0)
     # Eq. (7): [theta_d, phi_d] = m/U1 [[c, s], [s, -c]] v_a. Use the hover thrust if U1 is ~0.
-    scale = p.mass_kg / max(u1, 1e-3 * p.mass_kg * p.gravity_m_s2)
-    c, sn = math.cos(psi), math.sin(psi)
-    theta_d = _clamp(scale * (c * accel[0] + sn * accel[1]), MAX_TILT_RAD)
-    phi_d = _clamp(scale * (sn * accel[0] - c * accel[1]), MAX_TILT_RAD)
-    arm = p.arm_length_m
-    u2 = p.inertia_x_kg_m2 / arm * (g.kp_1_s2 * (phi_d - phi) - g.kd_1_s * s[quad.PHID])
-    u3 = p.inertia_y_kg_m2 / arm * (g.kp_1_s2 * (theta_d - theta) - g.kd_1_s * s[quad.THETAD])
-    yaw_error = math.remainder(yaw_setpoint_rad - psi, math.tau)
-    u4 = p.inertia_z_kg_m2 / arm * (g.yaw_kp_1_s2 * yaw_error - g.yaw_kd_1_s * s[quad.PSID])
+    scale = mass / max(u1, 1e-3 * mass * g)
+    theta_d = min(max(scale * (cpsi * accel[0] + spsi * accel[1]), -max_tilt), max_tilt)
+    phi_d = min(max(scale * (spsi * accel[0] - cpsi * accel[1]), -max_tilt), max_tilt)
+    arm, kp, kd = p[quad.Params.arm_length_m], p[Params.attitude_kp_1_s2], p[Params.attitude_kd_1_s]
+    u2 = p[quad.Params.inertia_x_kg_m2] / arm * (kp * (phi_d - s[6]) - kd * s[7])
+    u3 = p[quad.Params.inertia_y_kg_m2] / arm * (kp * (theta_d - s[8]) - kd * s[9])
+    yaw_error = remainder(p[Params.yaw_setpoint_rad] - s[10], TAU)
+    u4 = p[quad.Params.inertia_z_kg_m2] / arm * (p[Params.yaw_kp_1_s2] * yaw_error - p[Params.yaw_kd_1_s] * s[11])
     return u1, u2, u3, u4
 
 
-def _clamp(value: float, limit: float) -> float:
-    return min(max(value, -limit), limit)
+@njit(T12(T12, F8, F8), cache=True)
+def closed_loop(s: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
+    """Plant plus autopilot as one ODE."""
+    trig = quad.attitude_trig(s)
+    u1, u2, u3, u4 = inputs(s, trig, accel, p)
+    return quad.derivative(s, trig, u1, u2, u3, u4, p)
 
 
-class QuadrotorVehicle:
-    """Quadrotor plant plus autopilot; obeys acceleration setpoints, holds its initial heading."""
+@njit(T12(T12, f8, T12), cache=True)
+def _stage(s: tuple, h: float, k: tuple) -> tuple:
+    """s + h k, element-wise (RK4's stage state)."""
+    return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
+            s[5] + h * k[5], s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9],
+            s[10] + h * k[10], s[11] + h * k[11])
 
-    kind = VehicleKind.UAV
-    accepts = SetpointKind.ACCELERATION
 
-    def __init__(
-        self,
-        params: quad.QuadrotorParams,
-        gains: AttitudeGains,
-        position_m: Vec3,
-        yaw_rad: float,
-    ) -> None:
-        self.params = params
-        self.gains = gains
-        self.state = quad.initial_state(position_m, yaw_rad)
-        self.yaw_setpoint_rad = yaw_rad
-        # Until a first setpoint arrives: hover (zero virtual acceleration).
-        self.accel_setpoint: Vec3 = (0.0, 0.0, 0.0)
+@njit(nt.void(F8, f8, F8, F8), cache=True)
+def step(state: np.ndarray, dt: float, accel: np.ndarray, p: np.ndarray) -> None:
+    """One classical RK4 step of plant plus autopilot, in place, the setpoint held over the step."""
+    s = state
+    x = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11])
+    k1 = closed_loop(x, accel, p)
+    k2 = closed_loop(_stage(x, 0.5 * dt, k1), accel, p)
+    k3 = closed_loop(_stage(x, 0.5 * dt, k2), accel, p)
+    k4 = closed_loop(_stage(x, dt, k3), accel, p)
+    sixth = dt / 6.0
+    for i in range(12):
+        s[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
-    def hold(self, setpoint: Setpoint) -> None:
-        self.accel_setpoint = setpoint.vector
 
-    def closed_loop(self, s: list[float]) -> list[float]:
-        """Plant plus autopilot as one ODE: the autopilot is a continuous-time inner loop, so it
-        is evaluated at every Runge-Kutta stage (far faster than the link, as on a real autopilot)."""
-        accel, params = self.accel_setpoint, self.params
-        u1, u2, u3, u4 = autopilot_inputs(s, accel, self.yaw_setpoint_rad, params, self.gains)
-        return quad.derivative(s, u1, u2, u3, u4, params)
-
-    def step(self, dt_s: float) -> None:
-        self.state = rk4_step(self.closed_loop, self.state, dt_s)
-
-    def telemetry(self, time_s: float) -> Telemetry:
-        s = self.state
-        return Telemetry(
-            time_s=time_s,
-            position_m=(s[quad.X], s[quad.Y], s[quad.Z]),
-            velocity_m_s=(s[quad.XD], s[quad.YD], s[quad.ZD]),
-            roll_rad=s[quad.PHI],
-            pitch_rad=s[quad.THETA],
-            yaw_rad=s[quad.PSI],
-        )
-
-    @property
-    def position_m(self) -> Vec3:
-        s = self.state
-        return (s[quad.X], s[quad.Y], s[quad.Z])
-
-    def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.state)
+@njit(nt.UniTuple(f8, 9)(F8), cache=True)
+def report(state: np.ndarray) -> tuple:
+    """What the vehicle reports of itself (paper frame): position, velocity, roll, pitch, yaw."""
+    s = state
+    return (s[0], s[2], s[4], s[1], s[3], s[5], s[6], s[8], s[10])

@@ -7,61 +7,70 @@ the two are equal the point (x, y) is an exact single integrator, dx/dt = v_g.
 The heading is the internal (zero) dynamics: dpsi/dt = |v_g| / x0 * sin(psi - angle(v_g)). With
 x0 < 0 (the ICR behind the tracked point) the heading turns into the direction of travel and the
 vehicle drives forward; with x0 > 0 it settles pointing backwards and the vehicle reverses.
+A vehicle's parameter row holds models.skid_steer.Params, then `Params` below. The vehicle reports
+as its velocity the derivative after its last step (`velocity` in its state row's extra slots).
 """
 
 from __future__ import annotations
 
 import math
 
-from rvzcli.core.signals import Setpoint, SetpointKind, Telemetry, Vec3, VehicleKind
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.core.layout import end, layout
 from rvzcli.models import skid_steer as ss
-from rvzcli.models.integrate import rk4_step
+
+Params = layout("UgvAutopilotParams", ["x0_m"], start=end(ss.Params))
+PARAMS_SIZE = end(Params)
+Extra = layout("UgvReportedVelocity", ["vx", "vy"], start=ss.STATE_SIZE)
+"""Slots after the plant state: the velocity the vehicle reports (the derivative after its last step)."""
+STATE_SIZE = end(Extra)
+
+f8 = nt.float64
+F8 = nt.float64[::1]
+T3 = nt.UniTuple(f8, 3)
 
 
-def autopilot_inputs(heading_rad: float, velocity: Vec3, x0_m: float) -> tuple[float, float]:
-    """Eq. (9): (v_x, w) for the virtual velocity (v_g1, v_g2)."""
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    return c * velocity[0] + s * velocity[1], (s * velocity[0] - c * velocity[1]) / x0_m
+def params_row(x_icr_m: float, x0_m: float) -> np.ndarray:
+    row = np.zeros(PARAMS_SIZE)
+    row[ss.Params.x_icr_m], row[Params.x0_m] = x_icr_m, x0_m
+    return row
 
 
-class SkidSteerVehicle:
-    """Skid-steer plant plus eq. (9) autopilot; obeys planar velocity setpoints."""
+@njit(T3(T3, F8, F8), cache=True)
+def closed_loop(s: tuple, velocity: np.ndarray, p: np.ndarray) -> tuple:
+    """Plant plus eq. (9) as one ODE (a continuous-time inner loop, evaluated at every stage)."""
+    c, sn = math.cos(s[2]), math.sin(s[2])
+    v_x = c * velocity[0] + sn * velocity[1]
+    w = (sn * velocity[0] - c * velocity[1]) / p[Params.x0_m]
+    return ss.derivative(c, sn, v_x, w, p)
 
-    kind = VehicleKind.UGV
-    accepts = SetpointKind.VELOCITY
 
-    def __init__(
-        self, params: ss.SkidSteerParams, x0_m: float, position_m: tuple[float, float],
-        heading_rad: float,
-    ) -> None:
-        self.params = params
-        self.x0_m = x0_m
-        self.state = ss.initial_state(position_m, heading_rad)
-        self.velocity_setpoint: Vec3 = (0.0, 0.0, 0.0)
-        self._last_velocity: Vec3 = (0.0, 0.0, 0.0)
+@njit(nt.void(F8, f8, F8, F8), cache=True)
+def step(state: np.ndarray, dt: float, velocity: np.ndarray, p: np.ndarray) -> None:
+    """One classical RK4 step, in place; then the derivative there, which the vehicle reports."""
+    x = (state[0], state[1], state[2])
+    k1 = closed_loop(x, velocity, p)
+    h = 0.5 * dt
+    k2 = closed_loop((x[0] + h * k1[0], x[1] + h * k1[1], x[2] + h * k1[2]), velocity, p)
+    k3 = closed_loop((x[0] + h * k2[0], x[1] + h * k2[1], x[2] + h * k2[2]), velocity, p)
+    k4 = closed_loop((x[0] + dt * k3[0], x[1] + dt * k3[1], x[2] + dt * k3[2]), velocity, p)
+    sixth = dt / 6.0
+    for i in range(3):
+        state[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
-    def hold(self, setpoint: Setpoint) -> None:
-        self.velocity_setpoint = setpoint.vector
 
-    def closed_loop(self, s: list[float]) -> list[float]:
-        """Plant plus eq. (9) as one ODE (a continuous-time inner loop, evaluated at every stage)."""
-        v_x, w = autopilot_inputs(s[ss.PSI], self.velocity_setpoint, self.x0_m)
-        return ss.derivative(s, v_x, w, self.params)
+@njit(nt.void(F8, F8, F8), cache=True)
+def note_velocity(state: np.ndarray, velocity: np.ndarray, p: np.ndarray) -> None:
+    """Keep the derivative at the current state as the velocity the vehicle reports."""
+    d = closed_loop((state[0], state[1], state[2]), velocity, p)
+    state[Extra.vx] = d[0]
+    state[Extra.vy] = d[1]
 
-    def step(self, dt_s: float) -> None:
-        self.state = rk4_step(self.closed_loop, self.state, dt_s)
-        d = self.closed_loop(self.state)
-        self._last_velocity = (d[ss.X], d[ss.Y], 0.0)
 
-    def telemetry(self, time_s: float) -> Telemetry:
-        x, y, psi = self.state
-        return Telemetry(
-            time_s=time_s, position_m=(x, y, 0.0), velocity_m_s=self._last_velocity, yaw_rad=psi
-        )
-
-    @property
-    def position_m(self) -> Vec3:
-        return (self.state[ss.X], self.state[ss.Y], 0.0)
-
-    def is_finite(self) -> bool:
-        return all(math.isfinite(v) for v in self.state)
+@njit(nt.UniTuple(f8, 9)(F8), cache=True)
+def report(state: np.ndarray) -> tuple:
+    """Position (z = 0), the reported velocity, roll 0, pitch 0, heading."""
+    return (state[0], state[1], 0.0, state[Extra.vx], state[Extra.vy], 0.0, 0.0, 0.0, state[2])

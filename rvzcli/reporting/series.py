@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.core import frames
 from rvzcli.core.errors import RvzError
-from rvzcli.link.endpoints import DESCENT_STARTED_TEXT
+from rvzcli.engine.world import DESCENT_STARTED_TEXT
 from rvzcli.reporting.logread import TlogReader, require_usable
 
 AERIAL_TYPES = frozenset({

@@ -12,9 +12,9 @@ from rich import box
 from rich.table import Table
 from rich.text import Text
 
+from rvzcli.analysis.gains import lqr_gain
 from rvzcli.analysis.linear import consensus_loop, initial_axes, joint_loop, linear_efforts
 from rvzcli.config.experiment import Experiment
-from rvzcli.control.joint import lqr_gain
 from rvzcli.engine.loop import RunResult
 from rvzcli.engine.metrics import Termination
 from rvzcli.studies.paper import CALIBRATED, PAPER_RESULTS, TABLE_NAMES
@@ -28,7 +28,7 @@ def _num(value: float | None, digits: int = 4) -> str:
 
 def run_summary(result: RunResult, run_dir: Path | None) -> Table:
     m = result.metrics
-    title = f"{result.experiment.name} - {result.controller.value} controller"
+    title = f"{result.experiment.name} - {result.controller} controller"
     table = Table(title=title, show_header=True, header_style="bold")
     table.add_column("metric")
     table.add_column("value", justify="right")

@@ -21,14 +21,24 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
 
 from rvzcli.config.experiment import Experiment, load_experiment
 from rvzcli.config.scenarios import scenario_path
-from rvzcli.engine.loop import ControllerChoice, Engine, RunResult, simulate
+from rvzcli.engine.loop import ControllerChoice, RunResult, simulate
 from rvzcli.link.tlog import TlogWriter
+
+
+class Engine(StrEnum):
+    """Which engine to time: there is one; `auto` and `compiled` both name it (uncompiled: run rvz with
+    NUMBA_DISABLE_JIT=1)."""
+
+    AUTO = "auto"
+    COMPILED = "compiled"
+
 
 FULL_RUN_TLOG_TARGET_X = 300.0
 FULL_RUN_NO_TLOG_TARGET_X = 1000.0
@@ -160,15 +170,14 @@ def time_sweep(base: Experiment, n_runs: int, engine: Engine, workers: int | Non
 # ----------------------------------------------------------------------------------------- profile
 
 CATEGORIES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("compiled kernel", ("rvzcli/engine/kernel.py", "rvzcli/engine/compiled.py")),
+    ("compiled engine", ("rvzcli/engine/tick.py",)),
     ("plant + autopilots", ("rvzcli/models/", "rvzcli/onboard/")),
     ("controllers", ("rvzcli/control/",)),
     ("avoidance", ("rvzcli/control/avoidance.py",)),
-    ("MAVLink encode/decode", ("pymavlink/", "fastcrc", "rvzcli/link/bus.py", "rvzcli/link/endpoints.py",
-                               "rvzcli/core/frames.py")),
+    ("MAVLink encode/decode", ("pymavlink/", "fastcrc", "rvzcli/link/wire.py", "rvzcli/core/frames.py")),
     ("logging (tlog)", ("rvzcli/link/tlog.py",)),
     ("metrics", ("rvzcli/engine/metrics.py",)),
-    ("loop (sim.py)", ("rvzcli/engine/loop.py",)),
+    ("loop (driver)", ("rvzcli/engine/loop.py", "rvzcli/engine/world.py")),
 )
 
 
@@ -257,11 +266,7 @@ def run_benchmark(engine: Engine, repeats: int = 5, sweep_runs: int = 200, profi
 
 def kernel_split(exp: Experiment, choice: ControllerChoice, engine: Engine) -> dict[str, float]:
     """Inside a compiled kernel the profiler sees nothing; time its parts on their own instead."""
-    try:
-        from rvzcli.engine.compiled import component_split
-    except ImportError:
-        return {}
-    return component_split(exp, choice, engine)
+    return {}
 
 
 def format_report(report: BenchReport) -> list[str]:

@@ -18,9 +18,6 @@ from typing import Protocol
 from rvzcli.config.experiment import Experiment, to_toml
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import (
-    TIMESERIES_COLUMNS,
-    ControllerChoice,
-    ExternalController,
     ProgressCallback,
     RunResult,
     Transport,
@@ -85,7 +82,7 @@ class ReportingTransport(Transport, Protocol):
 
 
 def execute_run(
-    exp: Experiment, choice: ControllerChoice | ExternalController, run_dir: Path,
+    exp: Experiment, choice: str, run_dir: Path,
     progress: ProgressCallback | None = None, transport: ReportingTransport | None = None,
 ) -> RunResult:
     """Simulate into `run_dir` (already claimed): tlog while running, CSVs when done."""
@@ -105,11 +102,11 @@ def execute_run(
 
 
 def write_results(result: RunResult, run_dir: Path, extra_rows: Sequence[MetricRow] = ()) -> None:
-    _atomic_csv(run_dir / "timeseries.csv", TIMESERIES_COLUMNS,
+    _atomic_csv(run_dir / "timeseries.csv", result.columns,
                 ([_fmt(v) for v in row] for row in result.timeseries))
     header_rows = [
         ("experiment", result.experiment.name, "", "experiment name"),
-        ("controller", result.controller.value, "", "rendezvous controller"),
+        ("controller", result.controller, "", "rendezvous controller"),
     ]
     metric_rows = [(m.name, _fmt(m.value), m.unit, m.description) for m in result.metrics.rows()]
     link_rows = [

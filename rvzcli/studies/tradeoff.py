@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rvzcli.analysis.gains import ConsensusGains, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import (
     PolePlacementError,
@@ -37,8 +38,6 @@ from rvzcli.analysis.poles import (
     sorted_poles,
 )
 from rvzcli.config.experiment import Experiment
-from rvzcli.control.consensus import ConsensusGains
-from rvzcli.control.joint import lqr_gain
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice
 from rvzcli.studies.sweep import RunSpec, SweepPlan

@@ -1,0 +1,63 @@
+"""Controllers by name: every file in rvzcli/control/plugins/ is one plug-in, registered under its
+file name, and a path to a .py file names a researcher's own plug-in outside the package.
+
+`names()` lists the built-in plug-ins without importing them (the CLI's --help stays fast).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import pkgutil
+from pathlib import Path
+
+from rvzcli.control import plugins
+from rvzcli.control.base import ControllerPlugin
+from rvzcli.core.errors import RvzError
+
+
+class ControllerError(RvzError):
+    """An unknown controller name, or a plug-in file that does not define one properly."""
+
+
+def names() -> list[str]:
+    """The built-in plug-ins' names, sorted (their files in rvzcli/control/plugins/)."""
+    return sorted(m.name for m in pkgutil.iter_modules(plugins.__path__) if not m.name.startswith("_"))
+
+
+def get(name: str) -> ControllerPlugin:
+    """The plug-in `name` (a built-in's name, or a path to a .py file defining CONTROLLER)."""
+    if name.endswith(".py"):
+        return _from_file(Path(name))
+    if name not in names():
+        raise ControllerError(f"unknown controller {name!r}: expected one of {', '.join(names())} "
+                              "or a path to a plug-in file (NAME.py)")
+    module = importlib.import_module(f"{plugins.__name__}.{name}")
+    return _checked(getattr(module, "CONTROLLER", None), f"rvzcli/control/plugins/{name}.py", name)
+
+
+def _from_file(path: Path) -> ControllerPlugin:
+    if not path.is_file():
+        raise ControllerError(f"{path}: no such controller plug-in file")
+    spec = importlib.util.spec_from_file_location(f"rvz_plugin_{path.stem}", path)
+    if spec is None or spec.loader is None:
+        raise ControllerError(f"{path}: cannot be loaded as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as exc:  # the researcher's file: report it in one line
+        raise ControllerError(f"{path}: {type(exc).__name__}: {exc}") from None
+    return _checked(getattr(module, "CONTROLLER", None), str(path), None)
+
+
+def _checked(plugin: object, where: str, expected_name: str | None) -> ControllerPlugin:
+    if not isinstance(plugin, ControllerPlugin):
+        raise ControllerError(f"{where}: defines no CONTROLLER = ControllerPlugin(...)")
+    if expected_name is not None and plugin.name != expected_name:
+        raise ControllerError(f"{where}: CONTROLLER.name is {plugin.name!r}; a plug-in is named after its file")
+    for role in plugin.roles:
+        if role.speaks_as not in ("joint", "uav", "ugv") or not role.commands \
+                or not set(role.hears + role.commands) <= {"uav", "ugv"}:
+            raise ControllerError(f"{where}: role {role.name!r}: speaks_as is one of joint, uav, ugv; hears and "
+                                  "commands name 'uav' / 'ugv'")
+    return plugin

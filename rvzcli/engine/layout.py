@@ -1,0 +1,37 @@
+"""The engine's state, declared once: the columns of its per-vehicle, per-controller, per-pair and
+global arrays. Every array is plain numpy (float64 or int64), so the compiled loop, the Python driver
+and the tests read the same memory by the same names.
+"""
+
+from __future__ import annotations
+
+from rvzcli.core.layout import end, layout
+
+MAX_SLOTS = 4  # vehicles one controller role may hear or command
+
+ControllerInts = layout("ControllerInts", [
+    "role", "system_id", "component", "pair", "seq", "n_heard", "n_commands", "descends", "announced",
+])
+CONTROLLER_INTS = end(ControllerInts)
+
+PairInts = layout("PairInts", ["uav", "ugv", "landed"])
+PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_time_s"])
+
+Globals = layout("Globals", [
+    "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
+    "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
+])
+GlobalInts = layout("GlobalInts", [
+    "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
+    "termination", "who", "obstacle",  # why the run ended, the vehicle and obstacle it concerns
+    "packets", "decode_errors", "unknown_target", "unrepresentable",
+    "tlog_bytes", "tlog_records", "rows",
+    "vehicle_component", "controller_component", "controller_mav_type", "vehicle_autopilot",
+    "controller_autopilot", "vehicle_base_mode", "state_active", "mavlink_version", "frame", "severity",
+    "text_length",
+])
+GLOBAL_INTS = end(GlobalInts)
+TEXT_CAPACITY = 50  # STATUSTEXT carries 50 bytes
+
+RUNNING, LANDED, COLLISION, DIVERGED = 0, 1, 2, 3
+ROW_COLUMNS = 21  # timeseries: rvzcli.engine.results.TIMESERIES_COLUMNS

@@ -1,0 +1,215 @@
+"""What a run leaves: its `RunResult` (metrics, timeseries, link counters), read off the world."""
+
+from __future__ import annotations
+
+import gc
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, overload
+
+import numpy as np
+
+from rvzcli.config.experiment import Experiment
+from rvzcli.control.descent import Memory
+from rvzcli.engine.layout import COLLISION, DIVERGED, LANDED, ControllerInts, GlobalInts, Globals, PairFloats, PairInts
+from rvzcli.engine.metrics import RunMetrics, Termination
+from rvzcli.engine.world import World
+from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
+
+if TYPE_CHECKING:
+    from rvzcli.engine.loop import EngineRun
+
+TIMESERIES_COLUMNS = (
+    "time_s",
+    "uav_x_m", "uav_y_m", "uav_z_m", "ugv_x_m", "ugv_y_m", "ugv_heading_rad",
+    "e_x_m", "e_y_m", "e_r_x_m", "e_r_y_m",
+    "ugv_u_x", "ugv_u_y", "ugv_oa_x", "ugv_oa_y",
+    "uav_u_x", "uav_u_y", "uav_u_z", "uav_oa_x", "uav_oa_y", "uav_oa_z",
+)
+"""Per link tick: true positions [m] (paper frame), e = p_a - p_g and e_r = p_r - p_g (horizontal),
+each controller's own term (u) and the virtual force (oa) it added; UGV [m/s], UAV [m/s^2]. With
+several pairs timeseries.csv is long: the same columns with `pair` (1, 2, ...) after time_s."""
+FLEET_TIMESERIES_COLUMNS = ("time_s", "pair", *TIMESERIES_COLUMNS[1:])
+
+
+@dataclass(slots=True)
+class VehicleStats:
+    """A vehicle's link counters at the end of a run."""
+
+    system_id: int
+    name: str  # "uav" / "ugv"
+    accepted: int
+    late: int
+    refused: dict[str, int]
+    holds: int
+    first_hold_s: float
+    held_s: float
+
+
+@dataclass(slots=True)
+class RunResult:
+    experiment: Experiment
+    controller: str
+    metrics: RunMetrics
+    timeseries: Sequence[tuple[float, ...]]  # one row per link tick (per pair), `columns`
+    packets: int
+    setpoints_accepted: int
+    setpoints_rejected: int
+    vehicles: list[VehicleStats] = field(default_factory=list)
+    pairs: int = 1
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return TIMESERIES_COLUMNS if self.pairs == 1 else FLEET_TIMESERIES_COLUMNS
+
+
+def termination_of(w: World) -> Termination:
+    if w.gi[GlobalInts.unrepresentable] != 0:
+        return Termination.UNREPRESENTABLE
+    return {LANDED: Termination.LANDED, COLLISION: Termination.COLLISION,
+            DIVERGED: Termination.DIVERGED}.get(int(w.gi[GlobalInts.termination]), Termination.TIME_LIMIT)
+
+
+def build_result(run: EngineRun, controller: str, termination: Termination, end_s: float) -> RunResult:
+    w = run.world
+    pairs = [_pair_metrics(run, p, termination, end_s) for p in range(w.pi.shape[0])]
+    if len(pairs) == 1:
+        metrics = pairs[0]
+    else:
+        landings = [p.landing_time_s for p in pairs]
+        last = max(landings) if all(t is not None for t in landings) else None  # type: ignore[type-var]
+        metrics = RunMetrics(termination, end_s, last, None, *([math.nan] * 10), (), (),
+                             collision=_collision(run), pairs=tuple(pairs))
+    metrics.detail = _detail(run, termination, end_s)
+    stats = vehicle_stats(run)
+    return RunResult(
+        run.exp, controller, metrics, ArrayRows(_rows(run, len(pairs))), int(w.gi[GlobalInts.packets]),
+        sum(s.accepted for s in stats), sum(sum(s.refused.values()) for s in stats), stats, len(pairs))
+
+
+def _rows(run: EngineRun, pairs: int) -> np.ndarray:
+    rows = np.concatenate(run.rows) if run.rows else np.zeros((0, len(TIMESERIES_COLUMNS)))
+    if pairs == 1:
+        return rows
+    numbered = np.insert(rows, 1, 0.0, axis=1)
+    numbered[:, 1] = np.tile(np.arange(1, pairs + 1, dtype=float), len(rows) // pairs)
+    return numbered
+
+
+def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float) -> RunMetrics:
+    w = run.world
+    a, g = int(w.pi[p, PairInts.uav]), int(w.pi[p, PairInts.ugv])
+    ua, ug = w.vf[a], w.vf[g]
+    rx, ry = w.pf[p, PairFloats.rendezvous_x_m], w.pf[p, PairFloats.rendezvous_y_m]
+    pa, pg = (float(ua[0]), float(ua[2]), float(ua[4])), (float(ug[0]), float(ug[1]), 0.0)
+    finite = termination not in (Termination.DIVERGED, Termination.UNREPRESENTABLE)
+    landing = float(w.pf[p, PairFloats.landing_time_s])
+    n_obs = len(run.exp.obstacles)
+    return RunMetrics(
+        termination=termination, end_time_s=end_s, landing_time_s=None if math.isnan(landing) else landing,
+        descent_start_s=_descent_start(w, p),
+        effort_ugv_controller=float(ug[VehicleFloats.effort_controller]),
+        effort_ugv_total=float(ug[VehicleFloats.effort_total]),
+        effort_uav_controller=float(ua[VehicleFloats.effort_controller]),
+        effort_uav_total=float(ua[VehicleFloats.effort_total]),
+        distance_ugv_m=float(ug[VehicleFloats.distance_m]), distance_uav_m=float(ua[VehicleFloats.distance_m]),
+        final_uav_to_rendezvous_m=math.hypot(pa[0] - rx, pa[1] - ry) if finite else math.nan,
+        final_ugv_to_rendezvous_m=math.hypot(pg[0] - rx, pg[1] - ry) if finite else math.nan,
+        final_separation_m=math.hypot(pa[0] - pg[0], pa[1] - pg[1]) if finite else math.nan,
+        final_uav_altitude_m=pa[2],
+        min_clearance_uav_m=tuple(float(c) for c in w.minc[a, :n_obs]),
+        min_clearance_ugv_m=tuple(float(c) for c in w.minc[g, :n_obs]),
+        collision=_collision(run),
+    )
+
+
+def _descent_start(w: World, p: int) -> float | None:
+    for c in range(w.ci.shape[0]):
+        if w.ci[c, ControllerInts.pair] == p and w.ci[c, ControllerInts.descends] != 0:
+            started = float(w.memory[c, Memory.started_s])
+            return None if math.isnan(started) else started
+    return None
+
+
+def _collision(run: EngineRun) -> str | None:
+    w = run.world
+    if int(w.gi[GlobalInts.termination]) != COLLISION:
+        return None
+    v = run.vehicles[int(w.gi[GlobalInts.who])]
+    who = v.name.upper() if len(run.vehicles) == 2 else f"{v.name.upper()} {v.system_id}"
+    return f"{who} entered obstacle {int(w.gi[GlobalInts.obstacle]) + 1}"
+
+
+def _detail(run: EngineRun, termination: Termination, end_s: float) -> str | None:
+    if termination in (Termination.UNREPRESENTABLE, Termination.DIVERGED):
+        return f"at t = {end_s:.3f} s"
+    return None
+
+
+def vehicle_stats(run: EngineRun) -> list[VehicleStats]:
+    return [_stats(run, v.index) for v in run.vehicles]
+
+
+def _stats(run: EngineRun, v: int) -> VehicleStats:
+    vi, vf = run.world.vi[v], run.world.vf[v]
+    held = float(vf[VehicleFloats.held_s])
+    if vi[VehicleInts.holding]:  # still holding at the end: the open hold counts until then
+        held += float(run.world.g[Globals.end_s] - vf[VehicleFloats.hold_start_s])
+    return VehicleStats(
+        int(vi[VehicleInts.system_id]), "uav" if vi[VehicleInts.kind] == KIND_UAV else "ugv",
+        int(vi[VehicleInts.accepted]), int(vi[VehicleInts.late]),
+        {r: int(vi[REFUSED_FIRST + i]) for i, r in enumerate(REFUSAL_REASONS)}, int(vi[VehicleInts.holds]),
+        float(vf[VehicleFloats.first_hold_s]), held)
+
+
+class ArrayRows(Sequence[tuple[float, ...]]):
+    """A run's timeseries rows: tuples of floats made only when first read (a sweep that reads only the
+    metrics never pays for some 10,000 tuples)."""
+
+    __slots__ = ("_array", "_rows")
+
+    def __init__(self, array: np.ndarray) -> None:
+        self._array = array
+        self._rows: list[tuple[float, ...]] | None = None
+
+    def _materialised(self) -> list[tuple[float, ...]]:
+        if self._rows is None:
+            collecting = gc.isenabled()
+            gc.disable()  # thousands of new tuples would trigger full collections for nothing
+            try:
+                self._rows = [tuple(row) for row in self._array.tolist()]
+            finally:
+                if collecting:
+                    gc.enable()
+        return self._rows
+
+    def __len__(self) -> int:
+        return int(self._array.shape[0])
+
+    @overload
+    def __getitem__(self, index: int) -> tuple[float, ...]: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[tuple[float, ...]]: ...
+
+    def __getitem__(self, index: int | slice) -> tuple[float, ...] | list[tuple[float, ...]]:
+        return self._materialised()[index]
+
+    def __iter__(self) -> Iterator[tuple[float, ...]]:
+        return iter(self._materialised())
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, ArrayRows):
+            return self._materialised() == other._materialised()
+        if isinstance(other, list):
+            return self._materialised() == other
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __array__(self, dtype: object = None, copy: object = None) -> np.ndarray:
+        return np.array(self._array, dtype=dtype)
+
+    def __repr__(self) -> str:
+        return f"ArrayRows({len(self)} rows)"

@@ -1,0 +1,505 @@
+"""One link tick, compiled: the rules of a run, each written once.
+
+Per tick k (t = k * tick_s): every vehicle reports (HEARTBEAT when due, LOCAL_POSITION_NED, ATTITUDE,
+GLOBAL_POSITION_INT) -> each packet is logged and decoded once for those who hear it -> every
+controller updates from what it received and sends its setpoints (and HEARTBEAT, and the descent's
+STATUSTEXT) -> each vehicle checks a setpoint addressed to it (source, frame, type_mask, values,
+time order) and obeys it or counts why not -> the lost-link hold -> the timeseries row -> the
+plants advance by step_s until the next tick, with the metrics and the termination checks at every
+step. `run_ticks` does all of it for compiled controllers; the Python driver calls the same phases
+one at a time when a peer is live or a controller is plain Python.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from rvzcli.control.base import UPDATE_TYPE, Command, Known
+from rvzcli.control.descent import Memory
+from rvzcli.core.frames import enu_to_geodetic_deg, heading_enu_to_ned
+from rvzcli.core.numerics import hypot2, norm3, round_half_even
+from rvzcli.engine.layout import (
+    COLLISION,
+    DIVERGED,
+    LANDED,
+    RUNNING,
+    ControllerInts,
+    GlobalInts,
+    Globals,
+    PairFloats,
+    PairInts,
+)
+from rvzcli.engine.messages import Att, Gpi, Hb, Lpn, Spt, Text
+from rvzcli.engine.world import sample_world
+from rvzcli.link import wire
+from rvzcli.onboard import failsafe, setpoint_checks, uav_autopilot, ugv_autopilot
+from rvzcli.onboard.state import KIND_UAV, REFUSED_FIRST, VehicleFloats, VehicleInts
+
+DEG_E7, MM, CM_S, CDEG = 1e7, 1000.0, 100.0, 100.0
+SP = VehicleFloats.setpoint_x
+FB = VehicleFloats.feedback_x
+OA = VehicleFloats.avoidance_x
+
+
+# ------------------------------------------------------------------------------------- the link
+
+@njit(cache=True)
+def next_seq(seqs: np.ndarray, col: int) -> int:
+    """The sender's sequence number for its next packet, which then advances mod 256."""
+    seq = seqs[col]
+    seqs[col] = (seq + 1) % 256
+    return seq
+
+
+@njit(cache=True)
+def log_packet(w, n: int, stamp: int) -> None:  # type: ignore[no-untyped-def]
+    """Count the packet in w.pkt[:n] and append its tlog record (8-byte big-endian stamp, packet)."""
+    w.gi[GlobalInts.packets] += 1
+    if w.gi[GlobalInts.write_tlog] == 0:
+        return
+    o = w.gi[GlobalInts.tlog_bytes]
+    for i in range(8):
+        w.tbuf[o + i] = (stamp >> (56 - 8 * i)) & 0xFF
+    for i in range(n):
+        w.tbuf[o + 8 + i] = w.pkt[i]
+    w.gi[GlobalInts.tlog_bytes] = o + 8 + n
+    w.gi[GlobalInts.tlog_records] += 1
+
+
+@njit(cache=True)
+def send(w, header: np.ndarray, table: np.ndarray, sysid: int, compid: int, seq: int, stamp: int) -> int:  # type: ignore[no-untyped-def]
+    """Encode w.values as a packet into w.pkt and log it; its length, or 0 if a value cannot be put on
+    the wire (the run then ends: diverged)."""
+    n = wire.encode(header, table, w.values, sysid, compid, seq, w.pkt)
+    if n < 0:
+        w.gi[GlobalInts.unrepresentable] = 1
+        return 0
+    log_packet(w, n, stamp)
+    return n
+
+
+@njit(cache=True)
+def tlog_stamp(w, t: float) -> int:  # type: ignore[no-untyped-def]
+    """The tlog timestamp of simulated time t [us since the epoch, the low two bits (link id) 0]."""
+    return (w.gi[GlobalInts.epoch_us] + round_half_even(t * 1e6)) & ~3
+
+
+@njit(cache=True)
+def time_boot_ms(t: float) -> int:
+    return round_half_even(t * 1000.0) & 0xFFFFFFFF
+
+
+@njit(cache=True)
+def heartbeat(w, mav_type: int, autopilot: int, base_mode: int) -> None:  # type: ignore[no-untyped-def]
+    v = w.values
+    v[Hb.type], v[Hb.autopilot], v[Hb.base_mode], v[Hb.custom_mode] = mav_type, autopilot, base_mode, 0.0
+    v[Hb.system_status], v[Hb.mavlink_version] = w.gi[GlobalInts.state_active], w.gi[GlobalInts.mavlink_version]
+
+
+# ------------------------------------------------------------------------------- the vehicles
+
+@njit(cache=True)
+def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type: ignore[no-untyped-def]
+    """Vehicle v's telemetry of the tick, in NED (N = y, E = x, D = -z): logged, and its
+    LOCAL_POSITION_NED delivered to whoever hears it."""
+    vi, vf = w.vi[v], w.vf[v]
+    sysid, comp = vi[VehicleInts.system_id], w.gi[GlobalInts.vehicle_component]
+    ms = time_boot_ms(t)
+    vi[VehicleInts.clock_ms] = ms
+    if vi[VehicleInts.kind] == KIND_UAV:
+        px, py, pz, vx, vy, vz, roll, pitch, yaw = uav_autopilot.report(vf)
+    else:
+        px, py, pz, vx, vy, vz, roll, pitch, yaw = ugv_autopilot.report(vf)
+    seqs = w.vi[v]
+    if beat:
+        heartbeat(w, vi[VehicleInts.mav_type], w.gi[GlobalInts.vehicle_autopilot], w.gi[GlobalInts.vehicle_base_mode])
+        send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
+    a = w.values
+    a[Lpn.time_boot_ms], a[Lpn.x], a[Lpn.y], a[Lpn.z], a[Lpn.vx], a[Lpn.vy], a[Lpn.vz] = \
+        ms, py, px, -pz, vy, vx, -vz
+    n = send(w, w.lpn_h, w.lpn_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
+    if n > 0:
+        deliver_local_position(w, n)
+    yaw_ned = heading_enu_to_ned(yaw)
+    a[Att.time_boot_ms], a[Att.roll], a[Att.pitch], a[Att.yaw] = ms, roll, -pitch, yaw_ned
+    a[Att.rollspeed] = a[Att.pitchspeed] = a[Att.yawspeed] = 0.0
+    send(w, w.att_h, w.att_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)  # read by nobody: not decoded
+    if w.gi[GlobalInts.has_home] != 0:
+        global_position(w, ms, px, py, pz, vx, vy, vz, yaw_ned)
+        send(w, w.gpi_h, w.gpi_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
+
+
+@njit(cache=True)
+def int16_clamped(value: float) -> int:
+    return max(-32768, min(32767, round_half_even(value)))
+
+
+@njit(cache=True)
+def global_position(w, ms: int, px: float, py: float, pz: float, vx: float, vy: float, vz: float,  # type: ignore[no-untyped-def]
+                    yaw_ned: float) -> None:
+    """GLOBAL_POSITION_INT's values: WGS-84 from the home, velocities NED [cm/s], heading [cdeg]."""
+    lat, lon, alt = enu_to_geodetic_deg(px, py, pz, w.plane, w.g[Globals.two])
+    a = w.values
+    a[Gpi.time_boot_ms] = ms
+    a[Gpi.lat], a[Gpi.lon] = round_half_even(lat * DEG_E7), round_half_even(lon * DEG_E7)
+    a[Gpi.alt] = round_half_even(alt * MM)
+    a[Gpi.relative_alt] = round_half_even((alt - w.g[Globals.home_altitude_m]) * MM)
+    a[Gpi.vx], a[Gpi.vy], a[Gpi.vz] = int16_clamped(vy * CM_S), int16_clamped(vx * CM_S), int16_clamped(-vz * CM_S)
+    hdg = round_half_even(yaw_ned * (180.0 / math.pi) * CDEG) % 36000
+    a[Gpi.hdg] = hdg + 36000 if hdg < 0 else hdg
+
+
+@njit(cache=True)
+def deliver_local_position(w, n: int) -> None:  # type: ignore[no-untyped-def]
+    """Decode the LOCAL_POSITION_NED in w.pkt once (CRC checked) and keep it, in the paper frame, in
+    the `known` row of every controller that hears its sender."""
+    if wire.decode(w.lpn_h, w.lpn_t, w.pkt, n, w.values) < 0:
+        w.gi[GlobalInts.decode_errors] += 1
+        return
+    v = w.by_sysid[int(w.pkt[5])]
+    if v < 0:
+        return
+    a = w.values
+    for k in range(w.listen_start[v], w.listen_start[v + 1]):
+        row = w.known[w.listen_ctrl[k], w.listen_slot[k]]
+        row[Known.time_s] = a[Lpn.time_boot_ms] / 1000.0
+        row[Known.x_m], row[Known.y_m], row[Known.z_m] = a[Lpn.y], a[Lpn.x], -a[Lpn.z]
+        row[Known.vx_m_s], row[Known.vy_m_s], row[Known.vz_m_s] = a[Lpn.vy], a[Lpn.vx], -a[Lpn.vz]
+
+
+@njit(cache=True)
+def deliver_setpoint(w, n: int, signature_verdict: int) -> int:  # type: ignore[no-untyped-def]
+    """Decode the SET_POSITION_TARGET_LOCAL_NED in w.pkt once; the vehicle it is addressed to checks
+    it (rvzcli.onboard.setpoint_checks) and obeys it or counts why not. Returns the vehicle's index
+    if it obeyed, -1 otherwise."""
+    if wire.decode(w.spt_h, w.spt_t, w.pkt, n, w.values) < 0:
+        w.gi[GlobalInts.decode_errors] += 1
+        return -1
+    a = w.values
+    v = w.by_sysid[int(a[Spt.target_system])]
+    if v < 0:
+        w.gi[GlobalInts.unknown_target] += 1
+        return -1
+    vi, vf = w.vi[v], w.vf[v]
+    if vi[VehicleInts.kind] == KIND_UAV:
+        north, east, down = a[Spt.afx], a[Spt.afy], a[Spt.afz]
+    else:
+        north, east, down = a[Spt.vx], a[Spt.vy], a[Spt.vz]
+    stamp_ms = int(a[Spt.time_boot_ms])
+    reason = setpoint_checks.refusal(
+        signature_verdict, w.allowed[v, int(w.pkt[5])], int(a[Spt.coordinate_frame]), w.gi[GlobalInts.frame],
+        int(a[Spt.type_mask]), vi[VehicleInts.type_mask], north, east, down, stamp_ms,
+        vi[VehicleInts.clock_ms], vi[VehicleInts.last_setpoint_ms])
+    if reason != setpoint_checks.OBEY:
+        vi[REFUSED_FIRST + reason - 1] += 1
+        return -1
+    vf[SP], vf[SP + 1], vf[SP + 2] = east, north, -down
+    vi[VehicleInts.accepted] += 1
+    vi[VehicleInts.has_setpoint] = 1
+    if vi[VehicleInts.clock_ms] >= 0 and stamp_ms < vi[VehicleInts.clock_ms]:
+        vi[VehicleInts.late] += 1
+    vi[VehicleInts.last_setpoint_ms] = stamp_ms
+    return v
+
+
+# ---------------------------------------------------------------------------- the controllers
+
+@njit(cache=True)
+def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> None:  # type: ignore[no-untyped-def]
+    """Controller c's packets of the tick: HEARTBEAT (when due), a setpoint per command in w.out[c]
+    (its own term plus the virtual force, in NED), the descent's STATUSTEXT once; each setpoint is
+    delivered to its vehicle, and the vehicle keeps the command's parts for the metrics."""
+    ci = w.ci[c]
+    sysid, comp = ci[ControllerInts.system_id], ci[ControllerInts.component]
+    if beat:
+        heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0)
+        send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
+    ms = time_boot_ms(t)
+    for j in range(count):
+        v = w.targets[c, j]
+        out = w.out[c, j]
+        east = out[Command.feedback_x] + out[Command.avoidance_x]
+        north = out[Command.feedback_y] + out[Command.avoidance_y]
+        up = out[Command.feedback_z] + out[Command.avoidance_z]
+        setpoint_values(w, ms, v, north, east, -up)
+        n = send(w, w.spt_h, w.spt_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
+        if n > 0:
+            deliver_setpoint(w, n, 0)
+    if ci[ControllerInts.descends] != 0 and ci[ControllerInts.announced] == 0 \
+            and not math.isnan(w.memory[c, Memory.started_s]):
+        ci[ControllerInts.announced] = 1
+        a = w.values
+        a[Text.severity] = w.gi[GlobalInts.severity]
+        for i in range(50):
+            a[Text.text + i] = w.text[i] if i < w.gi[GlobalInts.text_length] else 0
+        a[Text.id] = a[Text.chunk_seq] = 0
+        send(w, w.st_h, w.st_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)  # read by nobody
+    for j in range(count):
+        vf = w.vf[w.targets[c, j]]
+        for i in range(3):
+            vf[FB + i] = w.out[c, j, Command.feedback_x + i]
+            vf[OA + i] = w.out[c, j, Command.avoidance_x + i]
+        w.vi[w.targets[c, j], VehicleInts.commanded] = 1
+
+
+@njit(cache=True)
+def setpoint_values(w, ms: int, v: int, north: float, east: float, down: float) -> None:  # type: ignore[no-untyped-def]
+    """SET_POSITION_TARGET_LOCAL_NED for vehicle v: an acceleration to a UAV, a velocity to a UGV."""
+    a = w.values
+    for i in range(w.spt_h[3]):
+        a[i] = 0.0
+    a[Spt.time_boot_ms], a[Spt.target_system] = ms, w.vi[v, VehicleInts.system_id]
+    a[Spt.target_component], a[Spt.coordinate_frame] = w.gi[GlobalInts.vehicle_component], w.gi[GlobalInts.frame]
+    a[Spt.type_mask] = w.vi[v, VehicleInts.type_mask]
+    if w.vi[v, VehicleInts.kind] == KIND_UAV:
+        a[Spt.afx], a[Spt.afy], a[Spt.afz] = north, east, down
+    else:
+        a[Spt.vx], a[Spt.vy], a[Spt.vz] = north, east, down
+
+
+# ------------------------------------------------------------------------------- the tick
+
+@njit(cache=True)
+def tick_time(w, k: int) -> float:  # type: ignore[no-untyped-def]
+    return k * w.g[Globals.tick_s]
+
+
+@njit(cache=True)
+def begin_tick(w, k: int) -> None:  # type: ignore[no-untyped-def]
+    """Every vehicle's telemetry of tick k."""
+    t = tick_time(w, k)
+    beat = k % w.gi[GlobalInts.heartbeat_every] == 0
+    stamp = tlog_stamp(w, t)
+    for v in range(w.vi.shape[0]):
+        vehicle_report(w, v, t, beat, stamp)
+
+
+@njit(cache=True)
+def send_commands(w, c: int, k: int, count: int) -> None:  # type: ignore[no-untyped-def]
+    """Controller c's turn once its update has written `count` commands into w.out[c]."""
+    t = tick_time(w, k)
+    controller_send(w, c, t, k % w.gi[GlobalInts.heartbeat_every] == 0, tlog_stamp(w, t), count)
+
+
+@njit(cache=True)
+def inject(w, n: int, signature_verdict: int, k: int) -> int:  # type: ignore[no-untyped-def]
+    """A packet from beyond the process, in w.pkt[:n]: logged at tick k's time and, if it is a
+    setpoint, checked and obeyed like any other. Returns the obeying vehicle's index or -1."""
+    log_packet(w, n, tlog_stamp(w, tick_time(w, k)))
+    if wire.message_id(w.pkt, n) != w.spt_h[0]:
+        return -1
+    return deliver_setpoint(w, n, signature_verdict)
+
+
+@njit(cache=True)
+def end_tick(w, k: int) -> int:  # type: ignore[no-untyped-def]
+    """The lost-link hold, tick k's timeseries rows, then the plants until the next tick. Returns the
+    termination code (RUNNING while the run goes on)."""
+    t = tick_time(w, k)
+    if w.gi[GlobalInts.unrepresentable] != 0:  # a packet of this tick could not be put on the wire
+        return finish(w, DIVERGED, -1, -1, t)
+    for v in range(w.vi.shape[0]):
+        failsafe.update(w.vf[v], w.vi[v], t, w.g[Globals.lost_link_timeout_s], w.g[Globals.lost_link_brake_1_s])
+    record_rows(w, t)
+    return advance(w, k)
+
+
+@njit(cache=True)
+def finish(w, code: int, who: int, obstacle: int, t: float) -> int:  # type: ignore[no-untyped-def]
+    w.gi[GlobalInts.termination], w.gi[GlobalInts.who], w.gi[GlobalInts.obstacle] = code, who, obstacle
+    w.g[Globals.end_s] = t
+    return code
+
+
+@njit(cache=True)
+def command_parts(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
+    """The command vehicle v holds, as (own term x, y, z, virtual force x, y, z): an in-process
+    controller's parts; for an external controller's setpoint the split is unknown (NaN, the total
+    in the setpoint); zero before the first."""
+    vf, vi = w.vf[v], w.vi[v]
+    if vi[VehicleInts.external] != 0:
+        if vi[VehicleInts.has_setpoint] == 0 and vi[VehicleInts.holding] == 0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
+    return (vf[FB], vf[FB + 1], vf[FB + 2], vf[OA], vf[OA + 1], vf[OA + 2])
+
+
+@njit(cache=True)
+def record_rows(w, t: float) -> None:  # type: ignore[no-untyped-def]
+    """One timeseries row per pair (rvzcli.engine.results.TIMESERIES_COLUMNS)."""
+    for p in range(w.pi.shape[0]):
+        a, g = w.pi[p, PairInts.uav], w.pi[p, PairInts.ugv]
+        ua, ug = w.vf[a], w.vf[g]
+        row = w.rows[w.gi[GlobalInts.rows]]
+        w.gi[GlobalInts.rows] += 1
+        ax, ay, az, gx, gy = ua[0], ua[2], ua[4], ug[0], ug[1]
+        row[0], row[1], row[2], row[3], row[4], row[5], row[6] = t, ax, ay, az, gx, gy, ug[2]
+        row[7], row[8] = ax - gx, ay - gy
+        row[9], row[10] = w.pf[p, PairFloats.rendezvous_x_m] - gx, w.pf[p, PairFloats.rendezvous_y_m] - gy
+        gu0, gu1, _, go0, go1, _ = command_parts(w, g)
+        au0, au1, au2, ao0, ao1, ao2 = command_parts(w, a)
+        row[11], row[12], row[13], row[14] = gu0, gu1, go0, go1
+        row[15], row[16], row[17], row[18], row[19], row[20] = au0, au1, au2, ao0, ao1, ao2
+
+
+@njit(cache=True)
+def effort_terms(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
+    """(x, y) of the controller's own term and of the total command vehicle v holds, for eq. (24)."""
+    fb0, fb1, _, oa0, oa1, _ = command_parts(w, v)
+    if w.vi[v, VehicleInts.external] != 0 and w.vi[v, VehicleInts.has_setpoint] + w.vi[v, VehicleInts.holding] > 0:
+        return fb0, fb1, w.vf[v, SP], w.vf[v, SP + 1]  # what crossed the wire (or the hold)
+    return fb0, fb1, fb0 + oa0, fb1 + oa1
+
+
+@njit(cache=True)
+def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
+    """The plants from tick k to tick k + 1 at step_s, with the metrics and the termination checks
+    (divergence, collision, landing, in that order) after every step. A pair whose UAV has landed is
+    frozen (the UAV sits on the deck; its metrics stop, as a single pair's do when its run ends)."""
+    dt, tick = w.g[Globals.step_s], w.g[Globals.tick_s]
+    n = w.vi.shape[0]
+    live = np.empty(n, np.bool_)
+    terms = np.empty((n, 4))
+    for v in range(n):
+        live[v] = w.pi[w.vi[v, VehicleInts.pair], PairInts.landed] == 0
+        terms[v, 0], terms[v, 1], terms[v, 2], terms[v, 3] = effort_terms(w, v)
+    for j in range(w.gi[GlobalInts.substeps]):
+        t = k * tick + (j + 1) * dt
+        w.g[Globals.end_s] = t
+        for v in range(n):
+            if live[v]:
+                step_vehicle(w, v, dt, terms[v])
+        code = check_termination(w, t)
+        if code != RUNNING:
+            return code
+    for v in range(n):
+        if live[v] and w.vi[v, VehicleInts.kind] != KIND_UAV:
+            ugv_autopilot.note_velocity(w.vf[v], w.vf[v, SP:SP + 3], w.vp[v])
+    return RUNNING
+
+
+@njit(cache=True)
+def step_vehicle(w, v: int, dt: float, terms: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """One plant step of vehicle v with the setpoint it holds; its effort (eq. 24) and path length."""
+    vf = w.vf[v]
+    x0, y0, z0 = vf[0], vf[2], vf[4]
+    if w.vi[v, VehicleInts.kind] == KIND_UAV:
+        uav_autopilot.step(vf, dt, vf[SP:SP + 3], w.vp[v])
+        vf[VehicleFloats.distance_m] += norm3(vf[0] - x0, vf[2] - y0, vf[4] - z0)  # math.dist
+    else:
+        x0, y0 = vf[0], vf[1]
+        ugv_autopilot.step(vf, dt, vf[SP:SP + 3], w.vp[v])
+        vf[VehicleFloats.distance_m] += hypot2(vf[0] - x0, vf[1] - y0)
+    f0, f1, t0, t1 = terms[0], terms[1], terms[2], terms[3]
+    vf[VehicleFloats.effort_controller] += (f0 * f0 + f1 * f1) * dt
+    vf[VehicleFloats.effort_total] += (t0 * t0 + t1 * t1) * dt
+
+
+@njit(cache=True)
+def position(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
+    vf = w.vf[v]
+    if w.vi[v, VehicleInts.kind] == KIND_UAV:
+        return vf[0], vf[2], vf[4]
+    return vf[0], vf[1], 0.0
+
+
+@njit(cache=True)
+def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
+    bound = w.g[Globals.divergence_distance_m]
+    for v in range(w.vi.shape[0]):
+        size = 12 if w.vi[v, VehicleInts.kind] == KIND_UAV else 3
+        for i in range(size):
+            if not math.isfinite(w.vf[v, i]):
+                return finish(w, DIVERGED, v, -1, t)
+        x, y, z = position(w, v)
+        if abs(x) > bound or abs(y) > bound or abs(z) > bound:
+            return finish(w, DIVERGED, v, -1, t)
+    hit = check_clearance(w)
+    if hit >= 0:
+        n = w.vi.shape[0]
+        return finish(w, COLLISION, hit % n, hit // n, t)
+    return check_landing(w, t)
+
+
+@njit(cache=True)
+def check_clearance(w) -> int:  # type: ignore[no-untyped-def]
+    """Least clearances |p - p_o| - r (math.dist, as CPython) into w.minc; returns obstacle * n +
+    vehicle of the first collision (obstacles in order, then vehicles), or -1."""
+    hit = -1
+    n = w.vi.shape[0]
+    obs = w.obstacles
+    for i in range(obs.shape[0]):
+        ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3]
+        for v in range(n):
+            x, y, z = position(w, v)
+            dx, dy, dz = x - ox, y - oy, z - oz
+            # a plain square root (within 3 ulp of the exact norm) first rules out the common case,
+            # no new least clearance and no collision, without the exact norm's cost
+            lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
+            if lower >= w.minc[v, i] and lower >= 0.0:
+                continue
+            c = norm3(dx, dy, dz) - r
+            if c < w.minc[v, i]:
+                w.minc[v, i] = c
+            if c < 0.0 and hit < 0:
+                hit = i * n + v
+    return hit
+
+
+@njit(cache=True)
+def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
+    """A UAV has landed when it is within the landing tolerances of its UGV; the run ends when all
+    have."""
+    z_land, z_tol = w.g[Globals.landing_altitude_m], w.g[Globals.landing_altitude_tolerance_m]
+    xy_tol = w.g[Globals.landing_position_tolerance_m]
+    remaining = 0
+    for p in range(w.pi.shape[0]):
+        if w.pi[p, PairInts.landed] != 0:
+            continue
+        a, g = w.vf[w.pi[p, PairInts.uav]], w.vf[w.pi[p, PairInts.ugv]]
+        if abs(a[4] - z_land) < z_tol and hypot2(a[0] - g[0], a[2] - g[1]) < xy_tol:  # cheap test first
+            w.pi[p, PairInts.landed] = 1
+            w.pf[p, PairFloats.landing_time_s] = t
+        else:
+            remaining += 1
+    if remaining == 0:
+        return finish(w, LANDED, -1, -1, t)
+    return RUNNING
+
+
+# ------------------------------------------------------------------- compiled controllers
+
+WORLD_TYPE = numba.typeof(sample_world())
+
+
+@njit(nt.void(WORLD_TYPE, nt.int64, UPDATE_TYPE), cache=True)
+def controllers_tick(w, k: int, update) -> None:  # type: ignore[no-untyped-def]
+    """Every controller's update and turn in tick k, in order (a compiled plug-in's `update`)."""
+    t = tick_time(w, k)
+    for c in range(w.ci.shape[0]):
+        count = update(t, w.ci[c, ControllerInts.role], w.known[c, :w.ci[c, ControllerInts.n_heard]],
+                       w.cparams[c], w.memory[c], w.obstacles, w.out[c, :w.ci[c, ControllerInts.n_commands]])
+        send_commands(w, c, k, count)
+
+
+@njit(nt.int64(WORLD_TYPE, nt.int64, nt.int64, UPDATE_TYPE), cache=True)
+def run_ticks(w, k_start: int, k_end: int, update) -> int:  # type: ignore[no-untyped-def]
+    """Ticks k_start .. k_end - 1, or until the run ends (w.gi[termination]); stops early, at a tick
+    boundary, when the tlog buffer or the rows buffer could not hold another tick. Returns the next
+    tick to run."""
+    per_tick = w.tbuf.shape[0] // max(1, (w.rows.shape[0] // max(1, w.pi.shape[0])))
+    for k in range(k_start, k_end):
+        if w.gi[GlobalInts.rows] + w.pi.shape[0] > w.rows.shape[0]:
+            return k
+        if w.gi[GlobalInts.write_tlog] != 0 and w.gi[GlobalInts.tlog_bytes] + per_tick > w.tbuf.shape[0]:
+            return k
+        begin_tick(w, k)
+        controllers_tick(w, k, update)
+        if end_tick(w, k) != RUNNING:
+            return k + 1
+    return k_end

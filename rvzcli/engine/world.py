@@ -1,0 +1,265 @@
+"""A run's whole state as arrays (rvzcli.engine.layout): built once from the experiment and the
+controller plug-in, then advanced in place by the compiled tick (rvzcli.engine.tick)."""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from rvzcli.config.experiment import Experiment
+from rvzcli.control.avoidance import Clearance, obstacle_rows
+from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known
+from rvzcli.control.descent import Memory
+from rvzcli.core import frames
+from rvzcli.core.errors import RvzError
+from rvzcli.engine import messages as msg
+from rvzcli.engine.layout import (
+    CONTROLLER_INTS,
+    GLOBAL_INTS,
+    MAX_SLOTS,
+    ROW_COLUMNS,
+    TEXT_CAPACITY,
+    ControllerInts,
+    GlobalInts,
+    Globals,
+    PairFloats,
+    PairInts,
+)
+from rvzcli.models import quadrotor, skid_steer
+from rvzcli.onboard import uav_autopilot, ugv_autopilot
+from rvzcli.onboard.state import (
+    KIND_UAV,
+    KIND_UGV,
+    STATE_COLUMNS,
+    VEHICLE_FLOATS,
+    VEHICLE_INTS,
+    VehicleFloats,
+    VehicleInts,
+)
+
+VEHICLE_COMPONENT = mavlink2.MAV_COMP_ID_AUTOPILOT1
+CONTROLLER_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+TYPE_MASK = {KIND_UAV: 3135, KIND_UGV: 3527}  # set bits ignore: UAV afx/afy/afz, UGV vx/vy/vz
+MAV_TYPE = {KIND_UAV: mavlink2.MAV_TYPE_QUADROTOR, KIND_UGV: mavlink2.MAV_TYPE_GROUND_ROVER}
+DESCENT_STARTED_TEXT = "rvz: descent started"  # a controller's STATUSTEXT in the tick its descent starts
+PARAM_COLUMNS = max(uav_autopilot.PARAMS_SIZE, ugv_autopilot.PARAMS_SIZE)
+
+World = namedtuple("World", [
+    "vf", "vi", "vp", "minc", "obstacles", "allowed", "by_sysid",
+    "ci", "heard", "targets", "known", "cparams", "memory", "out",
+    "listen_start", "listen_ctrl", "listen_slot",
+    "pi", "pf", "g", "gi", "plane", "text",
+    "tbuf", "rows", "pkt", "values",
+    "hb_h", "hb_t", "lpn_h", "lpn_t", "att_h", "att_t", "gpi_h", "gpi_t", "spt_h", "spt_t", "st_h", "st_t",
+])
+"""The engine's arrays (layouts in rvzcli.engine.layout). Per vehicle: vf / vi / vp (state and
+bookkeeping, parameters), minc (least clearance per obstacle); per controller role instance: ci,
+heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, memory, out; who hears
+whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
+globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
+pkt and values; the wire layouts of the six messages (header, table)."""
+
+
+class EngineError(RvzError):
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class Vehicle:
+    """A vehicle as the driver and the reports know it."""
+
+    index: int
+    kind: int
+    system_id: int
+    pair: int
+
+    @property
+    def name(self) -> str:
+        return "uav" if self.kind == KIND_UAV else "ugv"
+
+
+def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_call: int,
+                write_tlog: bool) -> tuple[World, list[Vehicle]]:
+    """The arrays of `exp`; `plugin` None: no controller in the process (rvz serve)."""
+    pairs = _pairs(exp)
+    vehicles = [Vehicle(i, KIND_UAV, u.system_id, p) for i, (p, (u, _)) in enumerate(enumerate(pairs))]
+    vehicles += [Vehicle(len(pairs) + p, KIND_UGV, g.system_id, p) for p, (_, g) in enumerate(pairs)]
+    n = len(vehicles)
+    vf, vi, vp = np.zeros((n, VEHICLE_FLOATS)), np.zeros((n, VEHICLE_INTS), np.int64), np.zeros((n, PARAM_COLUMNS))
+    by_sysid = np.full(256, -1, np.int64)
+    for v in vehicles:
+        u, g = pairs[v.pair]
+        _vehicle_rows(v, u if v.kind == KIND_UAV else g, vf[v.index], vi[v.index], vp[v.index])
+        by_sysid[v.system_id] = v.index
+    controllers = _controllers(exp, plugin, pairs, vehicles)
+    ci, heard, targets, cparams, memory = controllers
+    allowed = np.zeros((n, 256), np.bool_)
+    for p in range(len(pairs)):
+        for source in _allowed_sources(exp, p, plugin):
+            allowed[p, source] = allowed[len(pairs) + p, source] = True
+    if plugin is None:
+        vi[:, VehicleInts.external] = 1
+    listen_start, listen_ctrl, listen_slot = _listeners(n, ci, heard)
+    pi = np.zeros((len(pairs), len(PairInts)), np.int64)
+    pf = np.zeros((len(pairs), len(PairFloats)))
+    for p, (_, g) in enumerate(pairs):
+        pi[p, PairInts.uav], pi[p, PairInts.ugv] = p, len(pairs) + p
+        pf[p, PairFloats.rendezvous_x_m], pf[p, PairFloats.rendezvous_y_m] = _rendezvous(exp, g)[:2]
+        pf[p, PairFloats.landing_time_s] = math.nan
+    obstacles = np.ascontiguousarray(obstacle_rows(exp.obstacles))
+    g_, gi, plane, text = _globals(exp)
+    gi[GlobalInts.write_tlog] = int(write_tlog)
+    n_ctrl = ci.shape[0]
+    per_tick = 4 * n + n_ctrl * (2 + MAX_SLOTS)  # packets a tick can make at most
+    tbuf = np.zeros(max(1, ticks_per_call * per_tick * (8 + msg.MAX_PACKET) if write_tlog else 1), np.uint8)
+    world = World(
+        vf, vi, vp, np.full((n, max(1, len(exp.obstacles))), math.inf), obstacles, allowed, by_sysid,
+        ci, heard, targets, np.full((n_ctrl, MAX_SLOTS, len(Known)), math.nan), cparams, memory,
+        np.zeros((n_ctrl, MAX_SLOTS, 6)), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
+        tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
+        np.zeros(msg.MAX_VALUES),
+        *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
+                      msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),
+    )
+    return world, vehicles
+
+
+def _pairs(exp: Experiment) -> list[tuple[object, object]]:
+    return [(exp.uav, exp.ugv)]
+
+
+def _rendezvous(exp: Experiment, ugv: object) -> tuple[float, float, float]:
+    point = getattr(ugv, "rendezvous_point_m", None)
+    return tuple(point) if point is not None else exp.rendezvous.point_m  # type: ignore[return-value]
+
+
+def _vehicle_rows(v: Vehicle, spec: object, vf: np.ndarray, vi: np.ndarray, vp: np.ndarray) -> None:
+    s = spec
+    if v.kind == KIND_UAV:
+        vf[:quadrotor.STATE_SIZE] = quadrotor.initial_state(s.position_m, s.heading_rad)  # type: ignore[attr-defined]
+        vp[:uav_autopilot.PARAMS_SIZE] = uav_autopilot.params_row(
+            s.mass_kg, s.inertia_kg_m2, s.arm_length_m, s.gravity_m_s2,  # type: ignore[attr-defined]
+            (s.attitude_kp_1_s2, s.attitude_kd_1_s, s.yaw_kp_1_s2, s.yaw_kd_1_s),  # type: ignore[attr-defined]
+            s.heading_rad)  # type: ignore[attr-defined]
+    else:
+        vf[:skid_steer.STATE_SIZE] = skid_steer.initial_state(s.position_m, s.heading_rad)  # type: ignore[attr-defined]
+        vp[:ugv_autopilot.PARAMS_SIZE] = ugv_autopilot.params_row(s.x_icr_m, s.x0_m)  # type: ignore[attr-defined]
+    vf[VehicleFloats.landing_time_s] = vf[VehicleFloats.hold_start_s] = vf[VehicleFloats.first_hold_s] = math.nan
+    vi[VehicleInts.kind], vi[VehicleInts.system_id], vi[VehicleInts.pair] = v.kind, v.system_id, v.pair
+    vi[VehicleInts.mav_type], vi[VehicleInts.type_mask] = MAV_TYPE[v.kind], TYPE_MASK[v.kind]
+    vi[VehicleInts.clock_ms] = vi[VehicleInts.last_setpoint_ms] = -1
+
+
+def _controller_id(exp: Experiment, pair: int, speaks_as: str) -> int:
+    base = {"joint": exp.link.joint_controller_id, "uav": exp.link.uav_controller_id,
+            "ugv": exp.link.ugv_controller_id}[speaks_as]
+    return base + 3 * pair
+
+
+def _allowed_sources(exp: Experiment, pair: int, plugin: ControllerPlugin | None) -> set[int]:
+    """Who a pair's vehicles obey: its in-process controllers, or (no plug-in) any of its ids."""
+    if plugin is None:
+        return {_controller_id(exp, pair, s) for s in ("joint", "uav", "ugv")}
+    return {_controller_id(exp, pair, role.speaks_as) for role in plugin.roles}
+
+
+def _controllers(exp: Experiment, plugin: ControllerPlugin | None, pairs: list[tuple[object, object]],
+                 vehicles: list[Vehicle]) -> tuple[np.ndarray, ...]:
+    roles = plugin.roles if plugin is not None else ()
+    count = len(pairs) * len(roles)
+    ci = np.zeros((count, CONTROLLER_INTS), np.int64)
+    heard, targets = np.full((count, MAX_SLOTS), -1, np.int64), np.full((count, MAX_SLOTS), -1, np.int64)
+    size = COMMON_SIZE + (len(plugin.parameters(exp, 0)) if plugin is not None else 0)
+    cparams = np.zeros((count, size))
+    memory = np.full((count, max(1, plugin.memory_size if plugin is not None else 1)), math.nan)
+    c = 0
+    for p, (_, g) in enumerate(pairs):
+        member = {"uav": p, "ugv": len(pairs) + p}
+        for r, role in enumerate(roles):
+            assert plugin is not None
+            ci[c, ControllerInts.role], ci[c, ControllerInts.pair] = r, p
+            ci[c, ControllerInts.system_id] = _controller_id(exp, p, role.speaks_as)
+            ci[c, ControllerInts.component] = CONTROLLER_COMPONENT
+            ci[c, ControllerInts.n_heard], ci[c, ControllerInts.n_commands] = len(role.hears), len(role.commands)
+            ci[c, ControllerInts.descends] = int(role.descends)
+            heard[c, :len(role.hears)] = [member[h] for h in role.hears]
+            targets[c, :len(role.commands)] = [member[t] for t in role.commands]
+            cparams[c, :COMMON_SIZE] = _common(exp, g)
+            cparams[c, COMMON_SIZE:] = plugin.parameters(exp, p)
+            c += 1
+    if memory.shape[1] > Memory.started_s:
+        memory[:, :] = math.nan
+    return ci, heard, targets, cparams, memory
+
+
+def _common(exp: Experiment, ugv: object) -> np.ndarray:
+    row = np.zeros(COMMON_SIZE)
+    a, d = exp.avoidance, exp.descent
+    row[Common.fcr], row[Common.safe_distance_m] = a.fcr, a.safe_distance_m
+    row[Common.paper_clearance] = float(a.clearance is Clearance.PAPER)
+    row[Common.descent_kp], row[Common.descent_kd], row[Common.trigger_distance_m] = d.kp, d.kd, d.trigger_distance_m
+    row[Common.landing_altitude_m] = exp.rendezvous.landing_altitude_m
+    row[Common.rendezvous_x_m], row[Common.rendezvous_y_m] = _rendezvous(exp, ugv)[:2]
+    return row
+
+
+def _listeners(n: int, ci: np.ndarray, heard: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per vehicle, the (controller, row) pairs that hear it, as compressed rows."""
+    lists: list[list[tuple[int, int]]] = [[] for _ in range(n)]
+    for c in range(ci.shape[0]):
+        for slot in range(ci[c, ControllerInts.n_heard]):
+            lists[heard[c, slot]].append((c, slot))
+    start = np.zeros(n + 1, np.int64)
+    start[1:] = np.cumsum([len(x) for x in lists])
+    flat = [pair for x in lists for pair in x]
+    return (start, np.array([c for c, _ in flat], np.int64).reshape(-1),
+            np.array([s for _, s in flat], np.int64).reshape(-1))
+
+
+def _globals(exp: Experiment) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    g, gi = np.zeros(len(Globals)), np.zeros(GLOBAL_INTS, np.int64)
+    rv = exp.rendezvous
+    g[Globals.step_s], g[Globals.tick_s] = exp.sim.step_s, exp.substeps_per_tick * exp.sim.step_s
+    g[Globals.landing_altitude_m] = rv.landing_altitude_m
+    g[Globals.landing_altitude_tolerance_m] = rv.landing_altitude_tolerance_m
+    g[Globals.landing_position_tolerance_m] = rv.landing_position_tolerance_m
+    g[Globals.divergence_distance_m] = exp.sim.divergence_distance_m
+    g[Globals.lost_link_timeout_s], g[Globals.lost_link_brake_1_s] = exp.link.lost_link_timeout_s, \
+        exp.link.lost_link_brake_1_s
+    g[Globals.home_altitude_m], g[Globals.two] = exp.home.altitude_m, 2.0
+    gi[GlobalInts.substeps] = exp.substeps_per_tick
+    gi[GlobalInts.heartbeat_every] = max(1, round(exp.link.rate_hz / exp.link.heartbeat_hz))
+    gi[GlobalInts.epoch_us] = exp.sim.epoch_unix_s * 1_000_000
+    gi[GlobalInts.has_home] = 1
+    gi[GlobalInts.vehicle_component], gi[GlobalInts.controller_component] = VEHICLE_COMPONENT, CONTROLLER_COMPONENT
+    gi[GlobalInts.controller_mav_type] = mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    gi[GlobalInts.vehicle_autopilot] = mavlink2.MAV_AUTOPILOT_GENERIC
+    gi[GlobalInts.controller_autopilot] = mavlink2.MAV_AUTOPILOT_INVALID
+    gi[GlobalInts.vehicle_base_mode] = mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    gi[GlobalInts.state_active] = mavlink2.MAV_STATE_ACTIVE
+    gi[GlobalInts.mavlink_version] = 3  # pymavlink's heartbeat_encode default
+    gi[GlobalInts.frame] = mavlink2.MAV_FRAME_LOCAL_NED
+    gi[GlobalInts.severity] = mavlink2.MAV_SEVERITY_NOTICE
+    text = np.zeros(TEXT_CAPACITY, np.uint8)
+    encoded = DESCENT_STARTED_TEXT.encode()
+    text[:len(encoded)] = np.frombuffer(encoded, np.uint8)
+    gi[GlobalInts.text_length] = len(encoded)
+    return g, gi, frames.tangent_plane(exp.home), text
+
+
+def check_state_columns() -> None:
+    assert quadrotor.STATE_SIZE <= STATE_COLUMNS and ugv_autopilot.STATE_SIZE <= STATE_COLUMNS
+
+
+def sample_world() -> World:
+    """A world of empty arrays with the engine's dtypes and shapes' ranks: its numba type is the one
+    every run's world has, so the compiled entry points are typed (and cached) once."""
+    f1, f2, f3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
+    i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
+    u1 = np.zeros(0, np.uint8)
+    return World(f2, i2, f2, f2, f2, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
+                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, *([i1, i2] * 6))
