@@ -1,28 +1,33 @@
-"""The virtual force of eq. (11)-(12)."""
+"""The virtual force of eq. (11)-(12), as the engine computes it (rvzcli.control.avoidance)."""
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from rvzcli.control.avoidance import AvoidanceParams, Clearance, Obstacle, clearance, virtual_force
+from rvzcli.control.avoidance import Obstacle, clearance, obstacle_rows, virtual_force
 
 OBSTACLE = Obstacle((1.0, 2.0, 0.0), 0.2)
-PAPER = AvoidanceParams(0.03, 1.0, Clearance.PAPER)
+FCR, Q = 0.03, 1.0
+
+
+def force(p: tuple[float, float, float], *obstacles: Obstacle, paper: bool = True) -> tuple[float, float, float]:
+    return virtual_force(*p, np.ascontiguousarray(obstacle_rows(obstacles or (OBSTACLE,))), FCR, Q, paper)
 
 
 def test_clearance_as_printed_subtracts_r_squared_and_radius_mode_subtracts_r():
-    p = (1.5, 2.0, 0.0)
-    assert clearance(p, OBSTACLE, Clearance.PAPER) == pytest.approx(0.5 - 0.04)
-    assert clearance(p, OBSTACLE, Clearance.RADIUS) == pytest.approx(0.5 - 0.2)
+    assert clearance(0.5, 0.0, 0.0, 0.2, True) == pytest.approx(0.5 - 0.04)
+    assert clearance(0.5, 0.0, 0.0, 0.2, False) == pytest.approx(0.5 - 0.2)
+    assert clearance(0.3, 0.4, 0.0, 0.2, True) == pytest.approx(0.5 - 0.04)  # Euclidean in 3-D
 
 
 def test_force_matches_eq_12_inside_the_zone_and_points_away():
     p = (1.3, 2.4, 0.0)
     d = math.dist(p, OBSTACLE.position_m) - 0.04
     magnitude = 0.03 / d**2 * (1 / d - 1) * math.dist(p, OBSTACLE.position_m) / d
-    f = virtual_force(p, [OBSTACLE], PAPER)
+    f = force(p)
     assert math.hypot(*f) == pytest.approx(magnitude, rel=1e-12)
     away = [a - b for a, b in zip(p, OBSTACLE.position_m, strict=True)]
     assert sum(fa * a for fa, a in zip(f, away, strict=True)) > 0
@@ -30,19 +35,37 @@ def test_force_matches_eq_12_inside_the_zone_and_points_away():
 
 @pytest.mark.parametrize("distance", [1.04, 1.2, 5.0])
 def test_force_vanishes_at_and_beyond_the_safe_distance(distance):
-    p = (1.0 + distance, 2.0, 0.0)
-    assert virtual_force(p, [OBSTACLE], PAPER) == (0.0, 0.0, 0.0)
+    assert force((1.0 + distance, 2.0, 0.0)) == (0.0, 0.0, 0.0)
 
 
 def test_force_is_continuous_at_the_zone_boundary():
-    just_inside = virtual_force((1.0 + 1.04 - 1e-7, 2.0, 0.0), [OBSTACLE], PAPER)
+    just_inside = force((1.0 + 1.04 - 1e-7, 2.0, 0.0))
     assert math.hypot(*just_inside) < 1e-6
 
 
 def test_forces_of_several_obstacles_add_up():
     other = Obstacle((2.0, 2.0, 0.0), 0.2)
     p = (1.5, 2.3, 0.1)
-    both = virtual_force(p, [OBSTACLE, other], PAPER)
-    single = [virtual_force(p, [o], PAPER) for o in (OBSTACLE, other)]
+    both = force(p, OBSTACLE, other)
+    single = [force(p, o) for o in (OBSTACLE, other)]
     assert both == pytest.approx(tuple(a + b for a, b in zip(*single, strict=True)))
     assert both[1] > 0 and both[2] > 0  # pushed up and north away from both
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.03, 0.1, 0.19])
+def test_the_force_is_off_inside_an_obstacle(offset):
+    """d <= 0 (inside the obstacle, or within r^2 of its centre as eq. 11 is printed): eq. (12) would
+    be singular at d = 0 and attract below it, so no force is defined; the engine ends such a run as a
+    collision instead (radius clearance: inside the sphere)."""
+    p = (1.0 + offset, 2.0, 0.0)
+    expected_paper_off = offset - 0.04 <= 0.0
+    assert (force(p, paper=True) == (0.0, 0.0, 0.0)) == expected_paper_off
+    assert force(p, paper=False) == (0.0, 0.0, 0.0)  # inside the 0.2 m sphere
+
+
+def test_the_radius_clearance_acts_from_the_surface():
+    """Eq. (12) as printed scales (p_i - p_o) by 1/d, not by 1/|p_i - p_o|: with the radius clearance the
+    'direction' factor is 0.7 / 0.5 here, not 1."""
+    p = (1.0 + 0.2 + 0.5, 2.0, 0.0)  # 0.5 m from the surface, 0.7 m from the centre
+    d = 0.5
+    assert force(p, paper=False)[0] == pytest.approx(FCR / d**2 * (1 / d - 1 / Q) * 0.7 / d, rel=1e-12)

@@ -8,7 +8,8 @@ from typer.testing import CliRunner
 
 from conftest import scenario, shortened
 from rvzcli.cli import app
-from rvzcli.engine.loop import ControllerChoice, Engine
+from rvzcli.engine.loop import ControllerChoice
+from rvzcli.studies.bench import Engine
 from rvzcli.studies.bench import profile_breakdown, sweep_cases
 
 runner = CliRunner()

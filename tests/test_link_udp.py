@@ -7,15 +7,16 @@ import math
 import re
 import socket
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, encoder, setpoint
 
 from conftest import EXPERIMENTS, scenario
 from rvzcli.config.experiment import ExperimentError, parse_experiment
-from rvzcli.engine.loop import ExternalController, build_participants
-from rvzcli.link.bus import Link
-from rvzcli.link.endpoints import REFUSAL_REASONS
+from rvzcli.engine.loop import EXTERNAL, EngineRun
+from rvzcli.engine.world import build_world
+from rvzcli.onboard.state import REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 from rvzcli.link.signing import SignatureCheck, SigningKeyError, load_signing_key
 from rvzcli.live.udp import Direction, Framer, LinkAddress, LinkAddressError, UdpPort, parse_link_address
 
@@ -97,15 +98,35 @@ def test_signing_keys_from_hex_or_passphrase(tmp_path):
         load_signing_key(empty)
 
 
-def external_vehicles(signing: bool = False):
-    parts = build_participants(scenario(1), ExternalController.EXTERNAL)
-    link = Link(0)
-    for endpoint in (parts.uav_link, parts.ugv_link):
-        link.attach(endpoint)
-        if signing:
-            endpoint.signature_check = SignatureCheck(KEY)
-        link.transmit(endpoint, endpoint.telemetry_packets(0.1, heartbeat=False), 0.1)  # vehicle clock: 100 ms
-    return parts, link
+TICK_AT_100_MS = 5  # scenario 1 ticks at 50 Hz: tick 5 is t = 0.1 s
+
+
+class ExternalVehicles:
+    """The engine's two vehicles with no controller in the process, their clocks at 100 ms."""
+
+    def __init__(self, signing: bool = False) -> None:
+        self.run = EngineRun(scenario(1), None, None, ticks_per_call=10)
+        self.check = SignatureCheck(KEY) if signing else None
+        self.parser = M.MAVLink(None)
+        self.run.begin_tick(TICK_AT_100_MS)
+
+    def inject(self, packet: bytes) -> None:
+        verdict = 0
+        if self.check is not None and (reason := self.check(self.parser.decode(bytearray(packet)))) is not None:
+            verdict = REFUSAL_REASONS.index(reason) + 1
+        self.run.inject(packet, TICK_AT_100_MS, verdict)
+
+    def refused(self, vehicle: int = 0) -> dict[str, int]:
+        row = self.run.world.vi[vehicle]
+        return {r: int(row[REFUSED_FIRST + i]) for i, r in enumerate(REFUSAL_REASONS) if row[REFUSED_FIRST + i]}
+
+    def accepted(self, vehicle: int = 0) -> tuple[int, int]:
+        row = self.run.world.vi[vehicle]
+        return int(row[VehicleInts.accepted]), int(row[VehicleInts.late])
+
+    def setpoint(self, vehicle: int = 0) -> tuple[float, float, float]:
+        row = self.run.world.vf[vehicle]
+        return tuple(float(row[VehicleFloats.setpoint_x + i]) for i in range(3))  # type: ignore[return-value]
 
 
 @pytest.mark.parametrize(("packet", "reason"), [
@@ -117,33 +138,35 @@ def external_vehicles(signing: bool = False):
     (setpoint(encoder(UAV_CTRL), UAV, 100, (1.0, 0.0, 0.0)), "unsigned"),
 ])
 def test_what_a_vehicle_refuses(packet, reason):
-    parts, link = external_vehicles(signing=reason == "unsigned")
-    link.inject([packet], 0.1)
-    assert parts.uav_link.setpoints_rejected == {reason: 1}
-    assert parts.uav_link.setpoints_accepted == 0
-    assert parts.uav.accel_setpoint == (0.0, 0.0, 0.0)  # still hovering
-    assert reason in REFUSAL_REASONS
+    vehicles = ExternalVehicles(signing=reason == "unsigned")
+    vehicles.inject(packet)
+    assert vehicles.refused() == {reason: 1}
+    assert vehicles.accepted() == (0, 0)
+    assert vehicles.setpoint() == (0.0, 0.0, 0.0)  # still hovering
 
 
 def test_a_vehicle_obeys_in_order_and_counts_late_answers():
-    parts, link = external_vehicles()
+    vehicles = ExternalVehicles()
     mav = encoder(UAV_CTRL)
-    link.inject([setpoint(mav, UAV, 80, (1.0, 2.0, -3.0))], 0.1)  # answers older telemetry: late, obeyed
-    assert parts.uav.accel_setpoint == (2.0, 1.0, 3.0)  # NED -> ENU
-    assert (parts.uav_link.setpoints_accepted, parts.uav_link.setpoints_late) == (1, 1)
-    link.inject([setpoint(mav, UAV, 60, (9.0, 9.0, 9.0)), setpoint(mav, UAV, 80, (9.0, 9.0, 9.0))], 0.1)
-    assert parts.uav_link.setpoints_rejected == {"out of order": 2}
-    link.inject([setpoint(mav, UAV, 100, (0.0, 0.5, 0.0))], 0.1)
-    assert parts.uav.accel_setpoint == (0.5, 0.0, -0.0)
-    assert parts.uav_link.setpoints_late == 1
+    vehicles.inject(setpoint(mav, UAV, 80, (1.0, 2.0, -3.0)))  # answers older telemetry: late, obeyed
+    assert vehicles.setpoint() == (2.0, 1.0, 3.0)  # NED -> ENU
+    assert vehicles.accepted() == (1, 1)
+    vehicles.inject(setpoint(mav, UAV, 60, (9.0, 9.0, 9.0)))
+    vehicles.inject(setpoint(mav, UAV, 80, (9.0, 9.0, 9.0)))
+    assert vehicles.refused() == {"out of order": 2}
+    vehicles.inject(setpoint(mav, UAV, 100, (0.0, 0.5, 0.0)))
+    assert vehicles.setpoint() == (0.5, 0.0, -0.0)
+    assert vehicles.accepted() == (2, 1)
 
 
 def test_external_vehicles_obey_the_joint_id_or_their_own_controller():
     exp = scenario(1)
-    parts = build_participants(exp, ExternalController.EXTERNAL)
-    assert parts.controllers == []
-    assert parts.uav_link.allowed_sources == {exp.link.joint_controller_id, exp.link.uav_controller_id}
-    assert parts.ugv_link.allowed_sources == {exp.link.joint_controller_id, exp.link.ugv_controller_id}
+    world, vehicles = build_world(exp, None, ticks_per_call=1, write_tlog=False)
+    assert world.ci.shape[0] == 0  # no controller in the process
+    uav, ugv = (v.index for v in vehicles)
+    assert set(np.flatnonzero(world.allowed[uav])) == {exp.link.joint_controller_id, exp.link.uav_controller_id}
+    assert set(np.flatnonzero(world.allowed[ugv])) == {exp.link.joint_controller_id, exp.link.ugv_controller_id}
+    assert EXTERNAL == "external"
 
 
 SCENARIO1 = (EXPERIMENTS / "scenario1.toml").read_text()

@@ -16,9 +16,9 @@ import pytest
 
 from conftest import scenario, shortened
 from rvzcli.core import frames
-from rvzcli.engine.loop import ControllerChoice, build_participants
-from rvzcli.link.bus import Link
-from rvzcli.link.endpoints import ControllerEndpoint
+from rvzcli.control import registry
+from rvzcli.control.base import Known
+from rvzcli.engine.loop import ControllerChoice, EngineRun
 from rvzcli.studies.runs import claim_directory, execute_run
 
 MAV_TYPE_QUADROTOR, MAV_TYPE_GROUND_ROVER, MAV_TYPE_ONBOARD_CONTROLLER = 2, 10, 18
@@ -231,22 +231,21 @@ def test_two_runs_give_byte_identical_tlogs(tmp_path, consensus_run):
 
 
 def test_controllers_know_the_vehicles_only_through_the_wire():
-    """What a controller holds is exactly what LOCAL_POSITION_NED carried: float32 values."""
+    """What a controller holds is exactly what LOCAL_POSITION_NED carried: float32 values, and only
+    from the vehicles its role hears."""
     exp = scenario(1)
-    parts = build_participants(exp, ControllerChoice.CONSENSUS)
-    link = Link(0)
-    for endpoint in (parts.uav_link, parts.ugv_link, *parts.controllers):
-        link.attach(endpoint)
-    for endpoint in (parts.uav_link, parts.ugv_link):
-        link.transmit(endpoint, endpoint.telemetry_packets(0.0, heartbeat=True), 0.0)
-    for endpoint in parts.controllers:
-        assert isinstance(endpoint, ControllerEndpoint)
-        assert set(endpoint.known) == {exp.uav.system_id, exp.ugv.system_id}
-        for telemetry in endpoint.known.values():
-            for value in (*telemetry.position_m, *telemetry.velocity_m_s):
+    run = EngineRun(exp, registry.get("consensus"), None, ticks_per_call=1)
+    assert np.isnan(run.world.known).all()  # before any telemetry: nothing
+    run.begin_tick(0)
+    known = run.world.known
+    for c in range(known.shape[0]):
+        for row in known[c, :2]:
+            assert row[Known.time_s] == 0.0
+            for value in row[Known.x_m:]:
                 assert float(np.float32(value)) == value
-        uav = endpoint.known[exp.uav.system_id].position_m
-        assert uav == pytest.approx(exp.uav.position_m, abs=1e-6)
+    ugv_ctrl_uav_row = known[0, 1]  # the UGV controller hears (UGV, UAV)
+    assert tuple(ugv_ctrl_uav_row[Known.x_m:Known.z_m + 1]) == pytest.approx(exp.uav.position_m, abs=1e-6)
+    assert np.isnan(known[:, 2:]).all()  # no third vehicle heard
 
 
 def test_interrupted_run_leaves_a_parsable_tlog_and_an_incomplete_marker(tmp_path):

@@ -13,7 +13,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.config.experiment import Experiment
-from rvzcli.engine.loop import ControllerChoice, ExternalController, RunResult
+from rvzcli.engine.loop import EXTERNAL, ControllerChoice, RunResult
 from rvzcli.live.transport import LiveOptions, LiveTransport
 from rvzcli.live.udp import Direction, LinkAddress, UdpPort
 from rvzcli.studies.runs import claim_directory, execute_run
@@ -155,12 +155,12 @@ class BackgroundRun:
 
 
 def start_run(exp: Experiment, run_dir: Path, options: LiveOptions,
-              choice: ControllerChoice | ExternalController = ExternalController.EXTERNAL,
+              choice: str = EXTERNAL,
               peer: tuple[str, int] | None = None) -> BackgroundRun:
     """Listen on an ephemeral loopback port (or send to `peer`) and run in a background thread."""
     address = LinkAddress(Direction.OUT, *peer) if peer is not None else LinkAddress(Direction.IN, LOOPBACK, 0)
     port = UdpPort(address)
-    transport = LiveTransport(exp, port, options, external=choice is ExternalController.EXTERNAL)
+    transport = LiveTransport(exp, port, options, external=str(choice) == EXTERNAL)
     claimed = claim_directory(run_dir, force=False)
     box: dict[str, object] = {}
 

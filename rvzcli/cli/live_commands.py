@@ -72,7 +72,7 @@ def run_over_link(
         if address.direction is Direction.OUT:
             err_console.print(f"sending to {address} ({options.describe()})")
         with progress_bar(quiet) as bar:
-            task = bar.add_task(f"{exp.name} / {choice.value} over {address}", total=exp.sim.duration_s,
+            task = bar.add_task(f"{exp.name} / {choice} over {address}", total=exp.sim.duration_s,
                                 sim_time="")
             result = execute_run(exp, choice, run_dir, lambda t, _total: bar.update(
                 task, completed=t, sim_time=f"t = {t:6.1f} s"), transport)

@@ -53,6 +53,13 @@ def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:
     return rows
 
 
+@njit(nt.float64(nt.float64, nt.float64, nt.float64, nt.float64, nt.boolean), cache=True)
+def clearance(dx: float, dy: float, dz: float, radius_m: float, paper_clearance: bool) -> float:
+    """d_io of eq. (11) for the offset (dx, dy, dz) = p_i - p_o (or the surface distance)."""
+    centre = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return centre - (radius_m * radius_m if paper_clearance else radius_m)
+
+
 @njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[:, ::1], nt.float64,
                                  nt.float64, nt.boolean), cache=True)
 def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
@@ -61,11 +68,7 @@ def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: floa
     fx = fy = fz = 0.0
     for i in range(obstacles.shape[0]):
         ox, oy, oz, r = obstacles[i, 0], obstacles[i, 1], obstacles[i, 2], obstacles[i, 3]
-        dx = x - ox
-        dy = y - oy
-        dz = z - oz
-        centre = math.sqrt(dx * dx + dy * dy + dz * dz)
-        d = centre - (r * r if paper_clearance else r)  # eq. (11)
+        d = clearance(x - ox, y - oy, z - oz, r, paper_clearance)  # eq. (11)
         if not 0.0 < d < q:
             continue
         gain = fcr / (d * d) * (1.0 / d - 1.0 / q) / d

@@ -99,8 +99,8 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     ci, heard, targets, cparams, memory = controllers
     allowed = np.zeros((n, 256), np.bool_)
     for p in range(len(pairs)):
-        for source in _allowed_sources(exp, p, plugin):
-            allowed[p, source] = allowed[len(pairs) + p, source] = True
+        for index, member in ((p, "uav"), (len(pairs) + p, "ugv")):
+            allowed[index, sorted(_allowed_sources(exp, p, plugin, member))] = True
     if plugin is None:
         vi[:, VehicleInts.external] = 1
     listen_start, listen_ctrl, listen_slot = _listeners(n, ci, heard)
@@ -160,10 +160,11 @@ def _controller_id(exp: Experiment, pair: int, speaks_as: str) -> int:
     return base + 3 * pair
 
 
-def _allowed_sources(exp: Experiment, pair: int, plugin: ControllerPlugin | None) -> set[int]:
-    """Who a pair's vehicles obey: its in-process controllers, or (no plug-in) any of its ids."""
+def _allowed_sources(exp: Experiment, pair: int, plugin: ControllerPlugin | None, member: str) -> set[int]:
+    """Who a pair's vehicle (`member`: "uav" or "ugv") obeys: its in-process controllers, or (no
+    plug-in: an external controller) the pair's joint controller id or the vehicle's own controller's."""
     if plugin is None:
-        return {_controller_id(exp, pair, s) for s in ("joint", "uav", "ugv")}
+        return {_controller_id(exp, pair, "joint"), _controller_id(exp, pair, member)}
     return {_controller_id(exp, pair, role.speaks_as) for role in plugin.roles}
 
 
