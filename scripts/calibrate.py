@@ -22,7 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rvzcli.config.experiment import Experiment, load_experiment
-from rvzcli.control.avoidance import Obstacle
+from rvzcli.core.world import Obstacle
 from rvzcli.engine.loop import ControllerChoice, simulate
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rvzcli.cli import app
-from rvzcli.control.avoidance import Clearance, Obstacle
+from rvzcli.core.world import Clearance, Obstacle
 from rvzcli.reporting.plot import (
     FIGURES,
     LoadedRun,

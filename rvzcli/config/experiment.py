@@ -16,10 +16,10 @@ from typing import Any
 
 import tomlkit
 
-from rvzcli.control.avoidance import AvoidanceParams, Clearance, Obstacle
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
 from rvzcli.core.signals import Vec3
+from rvzcli.core.world import AvoidanceParams, Clearance, Obstacle
 
 
 class ExperimentError(RvzError):

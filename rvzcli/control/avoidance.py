@@ -10,28 +10,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from enum import Enum
 
 from rvzcli.core.signals import Vec3
+from rvzcli.core.world import AvoidanceParams, Clearance, Obstacle
 
-
-class Clearance(Enum):
-    PAPER = "paper"  # d = |p - p_o| - r^2, eq. (11) as printed
-    RADIUS = "radius"  # d = |p - p_o| - r, the distance to the obstacle's surface
-
-
-@dataclass(frozen=True, slots=True)
-class Obstacle:
-    position_m: Vec3
-    radius_m: float
-
-
-@dataclass(frozen=True, slots=True)
-class AvoidanceParams:
-    fcr: float  # repelling force constant F_cr [m^4/s or m^4/s^2: the unit of the channel it adds to]
-    safe_distance_m: float  # q
-    clearance: Clearance
+# The value types live in rvzcli.core.world; they are re-exported here for the modules that still
+# import them from this one (rvzcli/engine, tests/test_avoidance.py).
+__all__ = ["AvoidanceParams", "Clearance", "Obstacle", "clearance", "virtual_force"]
 
 
 def clearance(position: Vec3, obstacle: Obstacle, mode: Clearance) -> float:

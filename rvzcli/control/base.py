@@ -11,9 +11,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from rvzcli.control.avoidance import AvoidanceParams, Obstacle, virtual_force
+from rvzcli.control.avoidance import virtual_force
 from rvzcli.control.descent import Descent
 from rvzcli.core.signals import SetpointKind, Telemetry, Vec3
+from rvzcli.core.world import AvoidanceParams, Obstacle
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,8 +24,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from rvzcli.config.experiment import ExperimentError, load_experiment
-from rvzcli.control.avoidance import Clearance, Obstacle
 from rvzcli.core.errors import RvzError
+from rvzcli.core.world import Clearance, Obstacle
 from rvzcli.reporting.logread import tlog_of
 from rvzcli.reporting.series import RunSeries, Setpoints, extract_series
 from rvzcli.studies.compare import CONTROLLERS, Comparison, run_directory
