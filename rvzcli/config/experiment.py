@@ -1,7 +1,16 @@
 """Experiment files: TOML in, validated frozen dataclasses out, and back to TOML.
 
-Every parameter of a run lives in the file with its unit in the key name. Errors name the file and
-the key in one line (`ExperimentError`), so the CLI can print them and exit with code 2.
+Every parameter of a run lives in the file with its unit in the key name; `rvzcli.config.schema`
+declares every section and key, and this module walks that schema. Errors name the file, the
+section and the key in one line (`ExperimentError`), so the CLI can print them and exit with code 2.
+
+Several vehicles: `[uav]`/`[ugv]` tables hold one vehicle each; `[[uav]]`/`[[ugv]]` arrays of
+tables hold several. Each UAV names the UGV it lands on (`lands_on`, a UGV system id); the pairs
+are taken in the order of the UAV entries. Pair p (from 0) has its controllers at
+`[link] joint_controller_id + 3p`, `uav_controller_id + 3p` and `ugv_controller_id + 3p`; a
+vehicle's `controller_id` key replaces the id of its own consensus controller (the joint
+controller commands both vehicles of a pair, so it has no per-vehicle key). Every vehicle and
+controller id must be unique and at most 255.
 """
 
 from __future__ import annotations
@@ -9,17 +18,28 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, TypeVar
 
 import tomlkit
 
+from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, Derived, Section
+from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
 from rvzcli.core.signals import Vec3
 from rvzcli.core.world import AvoidanceParams, Clearance, Obstacle
+
+__all__ = [
+    "SECTIONS", "AvoidanceParams", "Clearance", "ControllerIds", "Experiment", "ExperimentError", "Obstacle",
+    "UavSpec", "UgvSpec", "apply_overrides", "load_experiment", "load_raw", "parse_experiment",
+    "parse_experiment_data", "read_experiment_text", "to_toml",
+]
+
+_V = TypeVar("_V")
+IDS_PER_PAIR = 3  # joint, UAV consensus and UGV consensus controller
 
 
 class ExperimentError(RvzError):
@@ -38,7 +58,7 @@ class SimSpec:
 class LinkSpec:
     rate_hz: float
     heartbeat_hz: float
-    joint_controller_id: int
+    joint_controller_id: int  # pair 0's; pair p adds 3p
     uav_controller_id: int
     ugv_controller_id: int
     lost_link_timeout_s: float  # rvz serve: hold after this long without an obeyed setpoint
@@ -51,8 +71,8 @@ class LinkSpec:
 
 @dataclass(frozen=True, slots=True)
 class UavSpec:
-    position_m: Vec3
-    heading_rad: float
+    position_m: Vec3  # start, paper frame
+    heading_rad: float  # initial yaw, counter-clockwise from east
     system_id: int
     mass_kg: float
     inertia_kg_m2: Vec3
@@ -62,15 +82,19 @@ class UavSpec:
     attitude_kd_1_s: float
     yaw_kp_1_s2: float
     yaw_kd_1_s: float
+    lands_on: int  # system id of the UGV it lands on (resolved: the only UGV when the file leaves it out)
+    controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
 
 
 @dataclass(frozen=True, slots=True)
 class UgvSpec:
-    position_m: tuple[float, float]
+    position_m: tuple[float, float]  # start (x, y), paper frame; z = 0
     heading_rad: float
     system_id: int
     x_icr_m: float
     x0_m: float
+    rendezvous_point_m: Vec3  # its p_r (resolved: [rendezvous] point_m when the file leaves it out)
+    controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,14 +127,30 @@ class DescentSpec:
     trigger_distance_m: float
 
 
-@dataclass(frozen=True, slots=True)
+class ControllerIds(NamedTuple):
+    """The MAVLink system ids of one pair's controllers."""
+
+    joint: int
+    uav: int  # the UAV's consensus controller
+    ugv: int  # the UGV's consensus controller
+
+
+# The dataclass each section's keys build (field names = key names; a test checks they agree).
+SECTION_TYPES: dict[str, type] = {
+    "sim": SimSpec, "link": LinkSpec, "uav": UavSpec, "ugv": UgvSpec, "rendezvous": RendezvousSpec,
+    "obstacles": Obstacle, "avoidance": AvoidanceParams, "consensus": ConsensusSpec, "joint": JointSpec,
+    "descent": DescentSpec, "home": Geodetic,
+}
+
+
+@dataclass(frozen=True, slots=True, init=False)
 class Experiment:
     name: str
     description: str
     sim: SimSpec
     link: LinkSpec
-    uav: UavSpec
-    ugv: UgvSpec
+    uavs: tuple[UavSpec, ...]
+    ugvs: tuple[UgvSpec, ...]
     rendezvous: RendezvousSpec
     obstacles: tuple[Obstacle, ...]
     avoidance: AvoidanceParams
@@ -120,6 +160,51 @@ class Experiment:
     home: Geodetic  # where the paper frame's origin is on the Earth (GLOBAL_POSITION_INT)
     source: str = field(default="<memory>", compare=False)
 
+    def __init__(self, name: str, description: str, sim: SimSpec, link: LinkSpec, uavs: Sequence[UavSpec],
+                 ugvs: Sequence[UgvSpec], rendezvous: RendezvousSpec, obstacles: Sequence[Obstacle],
+                 avoidance: AvoidanceParams, consensus: ConsensusSpec, joint: JointSpec, descent: DescentSpec,
+                 home: Geodetic, source: str = "<memory>", *, uav: UavSpec | None = None,
+                 ugv: UgvSpec | None = None) -> None:
+        """`uav=`/`ugv=` replace the only vehicle, so single-pair code's
+        `dataclasses.replace(exp, uav=...)` keeps working (an error when there are several)."""
+        values = dict(locals())
+        for key, spare in (("uavs", uav), ("ugvs", ugv)):
+            if spare is not None:
+                _only(values[key], key[:-1].upper(), source)
+                values[key] = (spare,)
+        for key in ("uavs", "ugvs", "obstacles"):
+            values[key] = tuple(values[key])
+        for key in ("name", "description", "sim", "link", "uavs", "ugvs", "rendezvous", "obstacles",
+                    "avoidance", "consensus", "joint", "descent", "home", "source"):
+            object.__setattr__(self, key, values[key])
+
+    @property
+    def uav(self) -> UavSpec:
+        """The only UAV; an ExperimentError when the file has several (single-pair code)."""
+        return _only(self.uavs, "UAV", self.source)
+
+    @property
+    def ugv(self) -> UgvSpec:
+        """The only UGV; an ExperimentError when the file has several (single-pair code)."""
+        return _only(self.ugvs, "UGV", self.source)
+
+    @property
+    def pairs(self) -> tuple[tuple[UavSpec, UgvSpec], ...]:
+        """(UAV, the UGV it lands on), in the order of the UAV entries; pair p is index p."""
+        by_id = {g.system_id: g for g in self.ugvs}
+        return tuple((u, by_id[u.lands_on]) for u in self.uavs)
+
+    def controller_ids(self, pair_index: int) -> ControllerIds:
+        """System ids of pair `pair_index`'s (from 0) controllers: [link] ids + 3 * pair_index, or
+        the vehicle's own `controller_id` for its consensus controller."""
+        uav, ugv = self.pairs[pair_index]
+        step, li = IDS_PER_PAIR * pair_index, self.link
+        return ControllerIds(
+            li.joint_controller_id + step,
+            uav.controller_id if uav.controller_id is not None else li.uav_controller_id + step,
+            ugv.controller_id if ugv.controller_id is not None else li.ugv_controller_id + step,
+        )
+
     def without_obstacles(self) -> Experiment:
         return replace(self, name=f"{self.name}-no-obstacles", obstacles=())
 
@@ -128,86 +213,20 @@ class Experiment:
         return round(self.link.tick_s / self.sim.step_s)
 
 
+def _only(vehicles: Sequence[_V], kind: str, source: str) -> _V:
+    if len(vehicles) != 1:
+        raise ExperimentError(f"{source}: this experiment has {len(vehicles)} {kind}s; this command flies "
+                              f"exactly one UAV-UGV pair")
+    return vehicles[0]
+
+
 # ----------------------------------------------------------------------------------------- reading
 
 
-class _Section:
-    """Reads typed keys from one TOML table and remembers which ones were used."""
-
-    def __init__(self, source: str, name: str, table: Any) -> None:
-        self.source, self.name = source, name
-        if not isinstance(table, Mapping):
-            raise self.error(None, "must be a table")
-        self.table = table
-        self.used: set[str] = set()
-
-    def error(self, key: str | None, message: str) -> ExperimentError:
-        where = f"[{self.name}]" + (f" {key}" if key else "")
-        return ExperimentError(f"{self.source}: {where}: {message}")
-
-    def _get(self, key: str) -> Any:
-        if key not in self.table:
-            raise self.error(key, "missing key")
-        self.used.add(key)
-        return self.table[key]
-
-    def number(self, key: str, check: Callable[[float], bool] | None = None, rule: str = "") -> float:
-        value = self._get(key)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(key, f"must be a number, got {type(value).__name__} {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(key, f"must be finite, got {value}")
-        if check is not None and not check(value):
-            raise self.error(key, f"must be {rule}, got {value:g}")
-        return value
-
-    def positive(self, key: str) -> float:
-        return self.number(key, lambda v: v > 0, "> 0")
-
-    def non_negative(self, key: str) -> float:
-        return self.number(key, lambda v: v >= 0, ">= 0")
-
-    def integer(self, key: str, low: int, high: int) -> int:
-        value = self._get(key)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(key, f"must be an integer, got {value!r}")
-        if not low <= value <= high:
-            raise self.error(key, f"must be between {low} and {high}, got {value}")
-        return value
-
-    def vector(self, key: str, length: int, check: Callable[[float], bool] | None = None,
-               rule: str = "") -> tuple[float, ...]:
-        value = self._get(key)
-        if not isinstance(value, list) or len(value) != length:
-            raise self.error(key, f"must be a list of {length} numbers, got {value!r}")
-        out = []
-        for item in value:
-            if isinstance(item, bool) or not isinstance(item, int | float) or not math.isfinite(item):
-                raise self.error(key, f"must be a list of {length} finite numbers, got {value!r}")
-            if check is not None and not check(float(item)):
-                raise self.error(key, f"every entry must be {rule}, got {value!r}")
-            out.append(float(item))
-        return tuple(out)
-
-    def text(self, key: str, default: str | None = None, choices: tuple[str, ...] = ()) -> str:
-        if default is not None and key not in self.table:
-            return default
-        value = self._get(key)
-        if not isinstance(value, str):
-            raise self.error(key, f"must be a string, got {value!r}")
-        if choices and value not in choices:
-            raise self.error(key, f"must be one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.table) - self.used)
-        if unknown:
-            raise self.error(unknown[0], "unknown key (check its spelling against experiments/scenario1.toml)")
-
-
-SECTIONS = ("experiment", "sim", "link", "uav", "ugv", "rendezvous", "obstacles", "avoidance",
-            "consensus", "joint", "descent", "home")
+def _error(source: str, label: str, key: str | None, message: str) -> ExperimentError:
+    """'<file>: [section] key: message'; `label` is the section as the file spells it ("uav 2")."""
+    where = f"[{label}]" + (f" {key}" if key else "")
+    return ExperimentError(f"{source}: {where}: {message}")
 
 
 def read_experiment_text(path: Path) -> str:
@@ -238,127 +257,175 @@ def load_raw(text: str, source: str = "<string>") -> dict[str, Any]:
         raise ExperimentError(f"{source}: not valid TOML: {exc}") from None
 
 
+def read_table(declared: Section, table: Any, label: str, source: str) -> dict[str, Any]:
+    """One table's keys, checked and converted as the schema declares; a key left out gets its
+    default (None for a Derived one, resolved by the caller). Missing, mistyped and unknown keys
+    are one ExperimentError line."""
+    if not isinstance(table, Mapping):
+        raise _error(source, label, None, "must be a table")
+    values: dict[str, Any] = {}
+    for key in declared.keys:
+        if key.name not in table:
+            if key.required:
+                raise _error(source, label, key.name, "missing key")
+            values[key.name] = None if isinstance(key.default, Derived) else key.default
+            continue
+        try:
+            values[key.name] = key.parse(table[key.name])
+        except BadValue as exc:
+            raise _error(source, label, key.name, str(exc)) from None
+    unknown = sorted(set(table) - set(declared.key_names))
+    if unknown:
+        raise _error(source, label, unknown[0], "unknown key (check its spelling against experiments/scenario1.toml)")
+    return values
+
+
+def section_entries(data: Mapping[str, Any], declared: Section, source: str) -> list[tuple[str, Any]]:
+    """(label, table) of each entry of a section: one for a table, one per entry of an array
+    ("obstacles 2"), none for an optional section left out."""
+    name = declared.name
+    raw = data.get(name)
+    if raw is None:
+        if declared.required:
+            raise ExperimentError(f"{source}: [{name}]: missing section")
+        return []
+    if not declared.array or (declared.table_allowed and isinstance(raw, Mapping)):
+        return [(name, raw)]
+    if not isinstance(raw, list):
+        spelling = f"a table ([{name}]) or an array of tables" if declared.table_allowed else "an array of tables"
+        raise ExperimentError(f"{source}: [[{name}]]: must be {spelling} ([[{name}]])")
+    if declared.required and not raw:
+        raise ExperimentError(f"{source}: [[{name}]]: must have at least one entry")
+    return [(f"{name} {index + 1}", table) for index, table in enumerate(raw)]
+
+
+def _read_section(data: Mapping[str, Any], name: str, source: str) -> list[tuple[str, dict[str, Any]]]:
+    declared = schema_section(name)
+    return [(label, read_table(declared, table, label, source))
+            for label, table in section_entries(data, declared, source)]
+
+
+def _read_single(data: Mapping[str, Any], name: str, source: str) -> Any:
+    """A one-table section as its dataclass."""
+    [(_, values)] = _read_section(data, name, source)
+    return SECTION_TYPES[name](**values)
+
+
 def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Experiment:
     """Validate raw TOML data (as `tomllib` gives it) into an Experiment; the same checks as a file."""
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise ExperimentError(f"{source}: [{unknown[0]}]: unknown section")
-    for name in SECTIONS:
-        if name not in data and name != "obstacles":
-            raise ExperimentError(f"{source}: [{name}]: missing section")
+    for declared in SCHEMA:
+        section_entries(data, declared, source)  # every required section is there, each of the right shape
+    [(_, names)] = _read_section(data, "experiment", source)
+    sim, link = _read_single(data, "sim", source), _read_single(data, "link", source)
+    _check_link(link, sim, source)
+    rendezvous = _read_single(data, "rendezvous", source)
+    uavs, ugvs = _read_vehicles(data, rendezvous.point_m, source)
+    obstacles = [Obstacle(**values) for _, values in _read_section(data, "obstacles", source)]
+    _check_obstacles(obstacles, uavs, ugvs, source)
+    singles = {name: _read_single(data, name, source) for name in ("avoidance", "consensus", "joint", "descent",
+                                                                    "home")}
+    exp = Experiment(names["name"], names["description"], sim, link, [u for _, u in uavs], [g for _, g in ugvs],
+                     rendezvous, obstacles, source=source, **singles)
+    _check_system_ids(exp, [label for label, _ in uavs], [label for label, _ in ugvs])
+    return exp
 
-    def section(name: str, table: Any = None) -> _Section:
-        return _Section(source, name, data[name] if table is None else table)
 
-    s = section("experiment")
-    name, description = s.text("name"), s.text("description", default="")
-    s.finish()
-
-    s = section("sim")
-    sim = SimSpec(s.positive("duration_s"), s.positive("step_s"),
-                  s.integer("epoch_unix_s", 0, 2**40), s.positive("divergence_distance_m"))
-    s.finish()
-
-    s = section("link")
-    link = LinkSpec(s.positive("rate_hz"), s.positive("heartbeat_hz"),
-                    s.integer("joint_controller_id", 1, 255), s.integer("uav_controller_id", 1, 255),
-                    s.integer("ugv_controller_id", 1, 255), s.positive("lost_link_timeout_s"),
-                    s.positive("lost_link_brake_1_s"))
+def _check_link(link: LinkSpec, sim: SimSpec, source: str) -> None:
     ticks = (1.0 / link.rate_hz) / sim.step_s
     if ticks < 0.999 or abs(ticks - round(ticks)) > 1e-6 * ticks:
-        raise s.error("rate_hz", f"the link period 1/rate_hz = {1 / link.rate_hz:g} s must be a whole "
-                      f"multiple of [sim] step_s = {sim.step_s:g} s")
+        raise _error(source, "link", "rate_hz", f"the link period 1/rate_hz = {1 / link.rate_hz:g} s must be a "
+                     f"whole multiple of [sim] step_s = {sim.step_s:g} s")
     if link.heartbeat_hz > link.rate_hz:
-        raise s.error("heartbeat_hz", "must not exceed rate_hz")
-    s.finish()
+        raise _error(source, "link", "heartbeat_hz", "must not exceed rate_hz")
 
-    s = section("uav")
-    uav = UavSpec(
-        position_m=s.vector("position_m", 3), heading_rad=s.number("heading_rad"),
-        system_id=s.integer("system_id", 1, 255), mass_kg=s.positive("mass_kg"),
-        inertia_kg_m2=s.vector("inertia_kg_m2", 3, lambda v: v > 0, "> 0"),
-        arm_length_m=s.positive("arm_length_m"), gravity_m_s2=s.positive("gravity_m_s2"),
-        attitude_kp_1_s2=s.positive("attitude_kp_1_s2"), attitude_kd_1_s=s.positive("attitude_kd_1_s"),
-        yaw_kp_1_s2=s.positive("yaw_kp_1_s2"), yaw_kd_1_s=s.positive("yaw_kd_1_s"),
-    )  # type: ignore[arg-type]
-    if uav.position_m[2] <= 0:
-        raise s.error("position_m", f"the UAV must start above the ground (z > 0), got z = {uav.position_m[2]:g}")
-    s.finish()
 
-    s = section("ugv")
-    ugv = UgvSpec(
-        position_m=s.vector("position_m", 2), heading_rad=s.number("heading_rad"),  # type: ignore[arg-type]
-        system_id=s.integer("system_id", 1, 255), x_icr_m=s.number("x_icr_m"),
-        x0_m=s.number("x0_m", lambda v: abs(v) > 1e-9, "non-zero (eq. 9 divides by x0)"),
-    )
-    s.finish()
+def _read_vehicles(data: Mapping[str, Any], default_point: Vec3,
+                   source: str) -> tuple[list[tuple[str, UavSpec]], list[tuple[str, UgvSpec]]]:
+    """(label, spec) of every UAV and UGV, with `lands_on` and `rendezvous_point_m` resolved."""
+    uav_tables, ugv_tables = _read_section(data, "uav", source), _read_section(data, "ugv", source)
+    _check_unique(source, [(f"[{label}] system_id", t["system_id"]) for label, t in (*uav_tables, *ugv_tables)])
+    ugvs = [(label, UgvSpec(**_resolved(values, "rendezvous_point_m", default_point)))
+            for label, values in ugv_tables]
+    ugv_ids = [g.system_id for _, g in ugvs]
+    carried: dict[int, str] = {}  # UGV system id -> label of the UAV landing on it
+    uavs = []
+    for label, values in uav_tables:
+        uav = UavSpec(**_resolved(values, "lands_on", _lands_on(values["lands_on"], ugv_ids, label, source)))
+        if uav.position_m[2] <= 0:
+            raise _error(source, label, "position_m",
+                         f"the UAV must start above the ground (z > 0), got z = {uav.position_m[2]:g}")
+        if uav.lands_on in carried:
+            raise _error(source, label, "lands_on", f"UGV {uav.lands_on} already carries [{carried[uav.lands_on]}]; "
+                         "one UAV per UGV for now (fleets come later)")
+        carried[uav.lands_on] = label
+        uavs.append((label, uav))
+    for label, ugv in ugvs:
+        if ugv.system_id not in carried:
+            raise _error(source, label, None, f"no UAV lands on this UGV (system id {ugv.system_id}); every UGV "
+                         "carries exactly one UAV for now (fleets come later)")
+    return uavs, ugvs
 
-    ids = {"[uav] system_id": uav.system_id, "[ugv] system_id": ugv.system_id,
-           "[link] joint_controller_id": link.joint_controller_id,
-           "[link] uav_controller_id": link.uav_controller_id,
-           "[link] ugv_controller_id": link.ugv_controller_id}
+
+def _resolved(values: dict[str, Any], key: str, default: Any) -> dict[str, Any]:
+    """`values` with a Derived key left out of the file (None) set to `default`."""
+    return {**values, key: default} if values[key] is None else values
+
+
+def _lands_on(value: int | None, ugv_ids: Sequence[int], label: str, source: str) -> int:
+    """A UAV's `lands_on`, checked; left out, the only UGV."""
+    ids = ", ".join(str(i) for i in ugv_ids)
+    if value is None:
+        if len(ugv_ids) == 1:
+            return ugv_ids[0]
+        raise _error(source, label, "lands_on", f"missing key (required when there are several UGVs: {ids})")
+    if value not in ugv_ids:
+        raise _error(source, label, "lands_on", f"no UGV has system id {value} (UGV system ids: {ids})")
+    return value
+
+
+def _check_obstacles(obstacles: Sequence[Obstacle], uavs: Sequence[tuple[str, UavSpec]],
+                     ugvs: Sequence[tuple[str, UgvSpec]], source: str) -> None:
+    """No obstacle may contain a vehicle's start (the virtual force is singular inside)."""
+    starts = [("UAV" if len(uavs) == 1 else f"UAV {u.system_id}", u.position_m) for _, u in uavs]
+    starts += [("UGV" if len(ugvs) == 1 else f"UGV {g.system_id}", (g.position_m[0], g.position_m[1], 0.0))
+               for _, g in ugvs]
+    for index, obstacle in enumerate(obstacles):
+        for who, p in starts:
+            if math.dist(p, obstacle.position_m) <= obstacle.radius_m:
+                raise _error(source, f"obstacles {index + 1}", "position_m",
+                             f"the obstacle already contains the {who}'s start {list(p)}")
+
+
+def _check_system_ids(exp: Experiment, uav_labels: Sequence[str], ugv_labels: Sequence[str]) -> None:
+    """Every vehicle and controller has its own system id, 1..255."""
+    ids = [(f"[{label}] system_id", u.system_id) for label, u in zip(uav_labels, exp.uavs, strict=True)]
+    ids += [(f"[{label}] system_id", g.system_id) for label, g in zip(ugv_labels, exp.ugvs, strict=True)]
+    ugv_label = {g.system_id: label for label, g in zip(ugv_labels, exp.ugvs, strict=True)}
+    for p, (uav, ugv) in enumerate(exp.pairs):
+        own = {"uav": (uav.controller_id, uav_labels[p]), "ugv": (ugv.controller_id, ugv_label[ugv.system_id])}
+        for role, value in exp.controller_ids(p)._asdict().items():
+            override, label = own.get(role, (None, ""))
+            if override is not None:
+                ids.append((f"[{label}] controller_id", value))
+            elif p == 0:
+                ids.append((f"[link] {role}_controller_id", value))
+            else:
+                ids.append((f"pair {p + 1}'s {role} controller ([link] {role}_controller_id + {IDS_PER_PAIR * p})",
+                            value))
+    _check_unique(exp.source, ids)
+
+
+def _check_unique(source: str, ids: Sequence[tuple[str, int]]) -> None:
     seen: dict[int, str] = {}
-    for key, value in ids.items():
+    for key, value in ids:
+        if value > 255:
+            raise ExperimentError(f"{source}: {key}: would be system id {value}; MAVLink has 255 system ids per link")
         if value in seen:
             raise ExperimentError(f"{source}: {key}: system id {value} is already used by {seen[value]}")
         seen[value] = key
-
-    s = section("rendezvous")
-    rendezvous = RendezvousSpec(
-        point_m=s.vector("point_m", 3), landing_altitude_m=s.positive("landing_altitude_m"),  # type: ignore[arg-type]
-        landing_altitude_tolerance_m=s.positive("landing_altitude_tolerance_m"),
-        landing_position_tolerance_m=s.positive("landing_position_tolerance_m"),
-    )
-    s.finish()
-
-    obstacles = []
-    raw_obstacles = data.get("obstacles", [])
-    if not isinstance(raw_obstacles, list):
-        raise ExperimentError(f"{source}: [[obstacles]]: must be an array of tables ([[obstacles]])")
-    for index, table in enumerate(raw_obstacles):
-        s = section(f"obstacles {index + 1}", table)
-        position = s.vector("position_m", 3)
-        obstacle = Obstacle(position, s.positive("radius_m"))  # type: ignore[arg-type]
-        s.finish()
-        starts = {"UAV": uav.position_m, "UGV": (ugv.position_m[0], ugv.position_m[1], 0.0)}
-        for who, p in starts.items():
-            if math.dist(p, position) <= obstacle.radius_m:
-                raise s.error("position_m", f"the obstacle already contains the {who}'s start {list(p)}")
-        obstacles.append(obstacle)
-
-    s = section("avoidance")
-    avoidance = AvoidanceParams(
-        fcr=s.non_negative("fcr"), safe_distance_m=s.positive("safe_distance_m"),
-        clearance=Clearance(s.text("clearance", choices=tuple(c.value for c in Clearance))),
-    )
-    s.finish()
-
-    s = section("consensus")
-    consensus = ConsensusSpec(*(s.positive(k) for k in ("k1", "k2", "k3", "k4")))
-    s.finish()
-
-    s = section("joint")
-    joint = JointSpec(
-        k_r=s.non_negative("k_r"),
-        lqr_q=s.vector("lqr_q", 2, lambda v: v > 0, "> 0 (Q must make the plant detectable)"),  # type: ignore[arg-type]
-        lqr_r=s.vector("lqr_r", 2, lambda v: v > 0, "> 0 (R must be positive definite)"),  # type: ignore[arg-type]
-    )
-    s.finish()
-
-    s = section("descent")
-    descent = DescentSpec(s.positive("kp"), s.positive("kd"), s.positive("trigger_distance_m"))
-    s.finish()
-
-    s = section("home")
-    home = Geodetic(s.number("latitude_deg", lambda v: -90.0 < v < 90.0, "strictly between -90 and 90"),
-                    s.number("longitude_deg", lambda v: -180.0 <= v <= 180.0, "between -180 and 180"),
-                    s.number("altitude_m", lambda v: -1000.0 <= v <= 100_000.0, "between -1000 and 100000"))
-    s.finish()
-
-    return Experiment(name, description, sim, link, uav, ugv, rendezvous, tuple(obstacles), avoidance,
-                      consensus, joint, descent, home, source)
-
-
 # --------------------------------------------------------------------------------------- overrides
 
 VECTOR_COMPONENTS = ("x", "y", "z")
@@ -369,7 +436,8 @@ def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any], sourc
     `parse_experiment_data`.
 
     Keys: `section.key` (`consensus.k4`), `obstacles.N.key` with N counted from 1 as in the error
-    messages (`obstacles.2.position_m`), and a `.x`/`.y`/`.z` suffix for one entry of a vector
+    messages (`obstacles.2.position_m`; likewise `uav.N.key` and `ugv.N.key` when the file lists
+    several vehicles as [[uav]]/[[ugv]]), and a `.x`/`.y`/`.z` suffix for one entry of a vector
     (`uav.position_m.z`, `obstacles.1.position_m.x`).
     """
     out = copy.deepcopy(dict(data))
@@ -386,16 +454,19 @@ def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> N
     if len(parts) < 2 or not all(parts):
         raise error("a key is section.key, e.g. consensus.k4 or obstacles.1.position_m")
     section, rest = parts[0], parts[1:]
-    if section == "obstacles":
-        obstacles = data.get("obstacles", [])
-        count = len(obstacles) if isinstance(obstacles, list) else 0
+    if section == "obstacles" or (section in SECTIONS and isinstance(data.get(section), list)):
+        entries = data.get(section, [])
+        count = len(entries) if isinstance(entries, list) else 0
         if not rest[0].isdigit() or not 1 <= int(rest[0]) <= count:
-            raise error(f"obstacles are numbered 1 to {count} in this experiment, got {rest[0]!r}")
-        table, rest = obstacles[int(rest[0]) - 1], rest[1:]
+            what = "obstacles" if section == "obstacles" else f"[[{section}]] entries"
+            raise error(f"{what} are numbered 1 to {count} in this experiment, got {rest[0]!r}")
+        table, rest = entries[int(rest[0]) - 1], rest[1:]
     elif section in SECTIONS and isinstance(data.get(section), dict):
         table = data[section]
     else:
         raise error(f"the experiment has no section [{section}] (sections: {', '.join(SECTIONS)})")
+    if not isinstance(table, dict):
+        raise error(f"[{section}] entry {parts[1]} is not a table")
     if len(rest) == 1:
         table[rest[0]] = value
         return
@@ -408,50 +479,50 @@ def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> N
     table[key] = [*current[:index], value, *current[index + 1:]]
 
 
+
+
 # ----------------------------------------------------------------------------------------- writing
 
 
+def _derived_default(exp: Experiment, section: str, key: str) -> Any:
+    """What a Derived key resolves to when the file leaves it out (written only when it differs)."""
+    if (section, key) == ("ugv", "rendezvous_point_m"):
+        return exp.rendezvous.point_m
+    if (section, key) == ("uav", "lands_on") and len(exp.ugvs) == 1:
+        return exp.ugvs[0].system_id
+    return None  # controller_id: None in the dataclass means derived
+
+
+def _table_of(exp: Experiment, declared: Section, spec: Any) -> dict[str, Any]:
+    table = {}
+    for key in declared.keys:
+        value = getattr(spec, key.name)
+        if isinstance(key.default, Derived) and value == _derived_default(exp, declared.name, key.name):
+            continue
+        table[key.name] = key.kind.to_toml(value)
+    return table
+
+
+def _section_specs(exp: Experiment, name: str) -> tuple[Any, ...]:
+    """The objects holding a section's keys: the Experiment itself for [experiment]."""
+    if name == "experiment":
+        return (exp,)
+    value = getattr(exp, {"uav": "uavs", "ugv": "ugvs"}.get(name, name))
+    return value if isinstance(value, tuple) else (value,)
+
+
 def to_toml(exp: Experiment) -> str:
-    """The fully resolved experiment, in the same layout as the files in experiments/."""
+    """The fully resolved experiment, in the same layout as the files in experiments/: one vehicle
+    each as [uav]/[ugv] tables, several as [[uav]]/[[ugv]] arrays; obstacles last."""
     doc = tomlkit.document()
     doc.add(tomlkit.comment(f"Resolved experiment as run by rvz (from {exp.source})."))
-    doc["experiment"] = {"name": exp.name, "description": exp.description}
-    s = exp.sim
-    doc["sim"] = {"duration_s": s.duration_s, "step_s": s.step_s, "epoch_unix_s": s.epoch_unix_s,
-                  "divergence_distance_m": s.divergence_distance_m}
-    li = exp.link
-    doc["link"] = {"rate_hz": li.rate_hz, "heartbeat_hz": li.heartbeat_hz,
-                   "joint_controller_id": li.joint_controller_id,
-                   "uav_controller_id": li.uav_controller_id, "ugv_controller_id": li.ugv_controller_id,
-                   "lost_link_timeout_s": li.lost_link_timeout_s, "lost_link_brake_1_s": li.lost_link_brake_1_s}
-    u = exp.uav
-    doc["uav"] = {"position_m": list(u.position_m), "heading_rad": u.heading_rad,
-                  "system_id": u.system_id, "mass_kg": u.mass_kg,
-                  "inertia_kg_m2": list(u.inertia_kg_m2), "arm_length_m": u.arm_length_m,
-                  "gravity_m_s2": u.gravity_m_s2, "attitude_kp_1_s2": u.attitude_kp_1_s2,
-                  "attitude_kd_1_s": u.attitude_kd_1_s, "yaw_kp_1_s2": u.yaw_kp_1_s2,
-                  "yaw_kd_1_s": u.yaw_kd_1_s}
-    g = exp.ugv
-    doc["ugv"] = {"position_m": list(g.position_m), "heading_rad": g.heading_rad,
-                  "system_id": g.system_id, "x_icr_m": g.x_icr_m, "x0_m": g.x0_m}
-    r = exp.rendezvous
-    doc["rendezvous"] = {"point_m": list(r.point_m), "landing_altitude_m": r.landing_altitude_m,
-                         "landing_altitude_tolerance_m": r.landing_altitude_tolerance_m,
-                         "landing_position_tolerance_m": r.landing_position_tolerance_m}
-    a = exp.avoidance
-    doc["avoidance"] = {"fcr": a.fcr, "safe_distance_m": a.safe_distance_m,
-                        "clearance": a.clearance.value}
-    c = exp.consensus
-    doc["consensus"] = {"k1": c.k1, "k2": c.k2, "k3": c.k3, "k4": c.k4}
-    j = exp.joint
-    doc["joint"] = {"k_r": j.k_r, "lqr_q": list(j.lqr_q), "lqr_r": list(j.lqr_r)}
-    d = exp.descent
-    doc["descent"] = {"kp": d.kp, "kd": d.kd, "trigger_distance_m": d.trigger_distance_m}
-    h = exp.home
-    doc["home"] = {"latitude_deg": h.latitude_deg, "longitude_deg": h.longitude_deg,
-                   "altitude_m": h.altitude_m}
-    obstacles = tomlkit.aot()
-    for o in exp.obstacles:
-        obstacles.append(tomlkit.item({"position_m": list(o.position_m), "radius_m": o.radius_m}))
-    doc["obstacles"] = obstacles
+    for declared in (*(s for s in SCHEMA if s.name != "obstacles"), schema_section("obstacles")):
+        tables = [_table_of(exp, declared, spec) for spec in _section_specs(exp, declared.name)]
+        if declared.array and not (declared.table_allowed and len(tables) == 1):
+            entries = tomlkit.aot()
+            for table in tables:
+                entries.append(tomlkit.item(table))
+            doc[declared.name] = entries
+        else:
+            doc[declared.name] = tables[0]
     return tomlkit.dumps(doc)

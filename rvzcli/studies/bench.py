@@ -99,9 +99,9 @@ def sweep_cases(base: Experiment, n_runs: int, seed: int = 6) -> list[tuple[Expe
         exp = dataclasses.replace(
             base,
             name=f"{base.name}-sweep{i}",
-            uav=dataclasses.replace(u, position_m=(u.position_m[0] + 0.5 * dx, u.position_m[1] + 0.5 * dy,
-                                                   u.position_m[2])),
-            ugv=dataclasses.replace(g, position_m=(g.position_m[0] + 0.3 * gx, g.position_m[1] + 0.3 * gy)),
+            uavs=(dataclasses.replace(u, position_m=(u.position_m[0] + 0.5 * dx, u.position_m[1] + 0.5 * dy,
+                                                     u.position_m[2])),),
+            ugvs=(dataclasses.replace(g, position_m=(g.position_m[0] + 0.3 * gx, g.position_m[1] + 0.3 * gy)),),
             consensus=dataclasses.replace(c, k1=c.k1 * k_scale, k3=c.k3 * k_scale),
             descent=dataclasses.replace(base.descent,
                                         trigger_distance_m=base.descent.trigger_distance_m * trigger_scale),

@@ -1,0 +1,369 @@
+"""Every section and key of an experiment file, declared once.
+
+`SCHEMA` is the single table of what a file may hold: for each key its kind (and so its checks and
+error messages), unit, default or REQUIRED, meaning and the paper equation it stands for. The
+parser (`rvzcli.config.experiment`) walks it, `to_toml` writes by it and `rvz keys` prints it; the
+reference docs/experiment-keys.md is generated from it. Adding a key is one `Key(...)` line here
+(plus the field of the same name in the section's dataclass, which a test checks).
+
+This module imports nothing of rvz beyond `rvzcli.core`, so `rvz keys` stays light.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+from rvzcli.core.world import Clearance
+
+
+class BadValue(ValueError):
+    """A value that does not fit its key; the message is what follows '[section] key: '."""
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()  # the `default` of a key that every file must set
+
+
+@dataclass(frozen=True, slots=True)
+class Derived:
+    """The default of a key that is worked out from the rest of the file (`how` says from what)."""
+
+    how: str
+
+
+@dataclass(frozen=True, slots=True)
+class Rule:
+    """A condition on a number (or on every entry of a vector); `text` completes "must be ..."."""
+
+    text: str
+    holds: Callable[[float], bool]
+
+
+POSITIVE = Rule("> 0", lambda v: v > 0)
+NON_NEGATIVE = Rule(">= 0", lambda v: v >= 0)
+
+
+def between(low: float, high: float, strict: bool = False) -> Rule:
+    if strict:
+        return Rule(f"strictly between {low:g} and {high:g}", lambda v: low < v < high)
+    return Rule(f"between {low:g} and {high:g}", lambda v: low <= v <= high)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+# ------------------------------------------------------------------------------------------ kinds
+
+
+class Kind:
+    """How a key's TOML value is checked and converted, described and written back."""
+
+    def parse(self, value: Any, check: Rule | None) -> Any:
+        raise NotImplementedError
+
+    def describe(self, check: Rule | None) -> str:
+        raise NotImplementedError
+
+    def to_toml(self, value: Any) -> Any:
+        return value
+
+
+class Number(Kind):
+    def parse(self, value: Any, check: Rule | None) -> float:
+        if not _is_number(value):
+            raise BadValue(f"must be a number, got {type(value).__name__} {value!r}")
+        number = float(value)
+        if not math.isfinite(number):
+            raise BadValue(f"must be finite, got {number}")
+        if check is not None and not check.holds(number):
+            raise BadValue(f"must be {check.text}, got {number:g}")
+        return number
+
+    def describe(self, check: Rule | None) -> str:
+        return "number" + (f", {check.text}" if check else "")
+
+
+@dataclass(frozen=True, slots=True)
+class Integer(Kind):
+    low: int
+    high: int
+
+    def parse(self, value: Any, check: Rule | None) -> int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise BadValue(f"must be an integer, got {value!r}")
+        if not self.low <= value <= self.high:
+            raise BadValue(f"must be between {self.low} and {self.high}, got {value}")
+        if check is not None and not check.holds(value):
+            raise BadValue(f"must be {check.text}, got {value}")
+        return value
+
+    def describe(self, check: Rule | None) -> str:
+        return f"integer, {self.low} to {self.high}" + (f", {check.text}" if check else "")
+
+
+@dataclass(frozen=True, slots=True)
+class Vector(Kind):
+    length: int
+
+    def parse(self, value: Any, check: Rule | None) -> tuple[float, ...]:
+        n = self.length
+        if not isinstance(value, list) or len(value) != n:
+            raise BadValue(f"must be a list of {n} numbers, got {value!r}")
+        if not all(_is_number(item) and math.isfinite(item) for item in value):
+            raise BadValue(f"must be a list of {n} finite numbers, got {value!r}")
+        if check is not None and not all(check.holds(float(item)) for item in value):
+            raise BadValue(f"every entry must be {check.text}, got {value!r}")
+        return tuple(float(item) for item in value)
+
+    def describe(self, check: Rule | None) -> str:
+        return f"{self.length} numbers" + (f", each {check.text}" if check else "")
+
+    def to_toml(self, value: Any) -> Any:
+        return list(value)
+
+
+class Text(Kind):
+    def parse(self, value: Any, check: Rule | None) -> str:
+        if not isinstance(value, str):
+            raise BadValue(f"must be a string, got {value!r}")
+        return value
+
+    def describe(self, check: Rule | None) -> str:
+        return "string"
+
+
+@dataclass(frozen=True, slots=True)
+class Choice(Kind):
+    """One of an Enum's values, given as its string; parsed into the Enum member."""
+
+    options: type[Enum]
+
+    def parse(self, value: Any, check: Rule | None) -> Enum:
+        names = tuple(str(member.value) for member in self.options)
+        if not isinstance(value, str):
+            raise BadValue(f"must be a string, got {value!r}")
+        if value not in names:
+            raise BadValue(f"must be one of {', '.join(names)}, got {value!r}")
+        return self.options(value)
+
+    def describe(self, check: Rule | None) -> str:
+        return "one of " + ", ".join(f'"{member.value}"' for member in self.options)
+
+    def to_toml(self, value: Any) -> Any:
+        return value.value
+
+
+class Flag(Kind):
+    def parse(self, value: Any, check: Rule | None) -> bool:
+        if not isinstance(value, bool):
+            raise BadValue(f"must be true or false, got {value!r}")
+        return value
+
+    def describe(self, check: Rule | None) -> str:
+        return "true or false"
+
+
+NUMBER, TEXT, FLAG = Number(), Text(), Flag()
+VEC2, VEC3 = Vector(2), Vector(3)
+SYSTEM_ID = Integer(1, 255)
+
+
+# ------------------------------------------------------------------------------- keys and sections
+
+
+@dataclass(frozen=True, slots=True)
+class Key:
+    name: str
+    kind: Kind
+    unit: str  # "" for a pure number
+    meaning: str
+    paper: str = ""  # the paper's symbol and equation, if it has one
+    default: Any = REQUIRED  # REQUIRED, a value (as parsed), or Derived(...)
+    check: Rule | None = None
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def parse(self, value: Any) -> Any:
+        return self.kind.parse(value, self.check)
+
+    def type_text(self) -> str:
+        return self.kind.describe(self.check)
+
+    def default_text(self) -> str:
+        if self.required:
+            return "required"
+        if isinstance(self.default, Derived):
+            return self.default.how
+        return repr(self.kind.to_toml(self.default)).replace("'", '"')
+
+
+@dataclass(frozen=True, slots=True)
+class Section:
+    name: str
+    keys: tuple[Key, ...]
+    array: bool = False  # an array of tables, [[name]]
+    doc: str = ""
+    table_allowed: bool = False  # an array section that may also be written as one table, [name]
+    required: bool = True  # False: the section may be left out (an array: no entries)
+
+    def key(self, name: str) -> Key | None:
+        return next((k for k in self.keys if k.name == name), None)
+
+    @property
+    def key_names(self) -> tuple[str, ...]:
+        return tuple(k.name for k in self.keys)
+
+    @property
+    def heading(self) -> str:
+        if self.array and self.table_allowed:
+            return f"[{self.name}] or [[{self.name}]]"
+        return f"[[{self.name}]]" if self.array else f"[{self.name}]"
+
+
+# ------------------------------------------------------------------------------------------ SCHEMA
+#
+# Sections in the order of the files in experiments/. Units: SI; "rad" angles; a vector's unit is
+# that of each entry. Positions are in the paper frame (x east, y north, z up).
+
+_UAV_GAIN = "of the UAV autopilot's attitude PD (roll and pitch), an angular-acceleration gain"
+_ONE_OF_SEVERAL = "required in [[uav]] arrays when there are several UGVs"
+
+SCHEMA: tuple[Section, ...] = (
+    Section("experiment", (
+        Key("name", TEXT, "", "the experiment's name; run directories are named after it"),
+        Key("description", TEXT, "", "free text, copied into the resolved experiment.toml", default=""),
+    ), doc="What the experiment is called."),
+    Section("sim", (
+        Key("duration_s", NUMBER, "s", "longest simulated time; a run that has not landed by then ends as timed out",
+            check=POSITIVE),
+        Key("step_s", NUMBER, "s", "RK4 step of the plants (the autopilots run at every RK4 stage)",
+            check=POSITIVE),
+        Key("epoch_unix_s", Integer(0, 2**40), "s", "Unix time of t = 0: the tlog's time stamps start here"),
+        Key("divergence_distance_m", NUMBER, "m", "a vehicle this far from the origin has diverged; the run stops",
+            check=POSITIVE),
+    ), doc="Simulated time and the integrator."),
+    Section("link", (
+        Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "
+            "[sim] step_s", check=POSITIVE),
+        Key("heartbeat_hz", NUMBER, "Hz", "HEARTBEAT rate of every vehicle and controller; at most rate_hz",
+            check=POSITIVE),
+        Key("joint_controller_id", SYSTEM_ID, "", "MAVLink system id of the joint controller of pair 1; "
+            "pair p (from 1) gets this + 3 (p - 1)", paper="Fig. 1"),
+        Key("uav_controller_id", SYSTEM_ID, "", "system id of pair 1's UAV consensus controller; pair p gets "
+            "this + 3 (p - 1) unless its [[uav]] sets controller_id", paper="Fig. 2"),
+        Key("ugv_controller_id", SYSTEM_ID, "", "system id of pair 1's UGV consensus controller; pair p gets "
+            "this + 3 (p - 1) unless its [[ugv]] sets controller_id", paper="Fig. 2"),
+        Key("lost_link_timeout_s", NUMBER, "s", "rvz serve: a vehicle holds after this long without an obeyed "
+            "setpoint", check=POSITIVE),
+        Key("lost_link_brake_1_s", NUMBER, "1/s", "rvz serve: while holding, the UAV brakes with a = -k v "
+            "(this is k); the UGV stops", check=POSITIVE),
+    ), doc="The MAVLink link: rates and the controllers' system ids."),
+    Section("uav", (
+        Key("position_m", VEC3, "m", "start position; z > 0 (above the ground)", paper="p_a0 (Sec. IV-B)"),
+        Key("heading_rad", NUMBER, "rad", "initial yaw, counter-clockwise from east; held by the yaw loop",
+            paper="psi_a(0)"),
+        Key("system_id", SYSTEM_ID, "", "MAVLink system id of the UAV; unique among vehicles and controllers"),
+        Key("mass_kg", NUMBER, "kg", "quadrotor mass", paper="m, eq. (2), (5)", check=POSITIVE),
+        Key("inertia_kg_m2", VEC3, "kg m^2", "moments of inertia I_x, I_y, I_z", paper="eq. (2)",
+            check=POSITIVE),
+        Key("arm_length_m", NUMBER, "m", "arm length", paper="l, eq. (2)", check=POSITIVE),
+        Key("gravity_m_s2", NUMBER, "m/s^2", "gravitational acceleration", paper="g, eq. (2), (5)",
+            check=POSITIVE),
+        Key("attitude_kp_1_s2", NUMBER, "1/s^2", "proportional gain " + _UAV_GAIN, check=POSITIVE),
+        Key("attitude_kd_1_s", NUMBER, "1/s", "derivative gain " + _UAV_GAIN, check=POSITIVE),
+        Key("yaw_kp_1_s2", NUMBER, "1/s^2", "proportional gain of the yaw hold", check=POSITIVE),
+        Key("yaw_kd_1_s", NUMBER, "1/s", "derivative gain of the yaw hold", check=POSITIVE),
+        Key("lands_on", SYSTEM_ID, "", "system_id of the UGV this UAV lands on (its pair); " + _ONE_OF_SEVERAL,
+            default=Derived("the only UGV")),
+        Key("controller_id", SYSTEM_ID, "", "system id of this UAV's consensus controller",
+            default=Derived("[link] uav_controller_id + 3 (p - 1), p = this pair")),
+    ), array=True, table_allowed=True,
+       doc="The quadrotor(s). One UAV: a [uav] table; several: [[uav]] entries, one per pair, in pair order."),
+    Section("ugv", (
+        Key("position_m", VEC2, "m", "start position (x, y; the UGV is at z = 0)", paper="p_g0 (Sec. IV-B)"),
+        Key("heading_rad", NUMBER, "rad", "initial heading, counter-clockwise from east", paper="psi_g(0), eq. (8)"),
+        Key("system_id", SYSTEM_ID, "", "MAVLink system id of the UGV; unique among vehicles and controllers"),
+        Key("x_icr_m", NUMBER, "m", "the plant's instantaneous-centre-of-rotation offset", paper="x_ICR, eq. (8)"),
+        Key("x0_m", NUMBER, "m", "the tracked point's offset used by the autopilot; non-zero",
+            paper="x0, eq. (9)", check=Rule("non-zero (eq. 9 divides by x0)", lambda v: abs(v) > 1e-9)),
+        Key("rendezvous_point_m", VEC3, "m", "where this UGV meets its UAV",
+            paper="p_r, eq. (14), (16)", default=Derived("[rendezvous] point_m")),
+        Key("controller_id", SYSTEM_ID, "", "system id of this UGV's consensus controller",
+            default=Derived("[link] ugv_controller_id + 3 (p - 1), p = this pair")),
+    ), array=True, table_allowed=True,
+       doc="The skid-steered ground vehicle(s). One UGV: a [ugv] table; several: [[ugv]] entries."),
+    Section("rendezvous", (
+        Key("point_m", VEC3, "m", "the rendezvous point (the default of every UGV's rendezvous_point_m)",
+            paper="p_r, eq. (14), (16)"),
+        Key("landing_altitude_m", NUMBER, "m", "UAV altitude at which it is on the UGV's deck", check=POSITIVE),
+        Key("landing_altitude_tolerance_m", NUMBER, "m", "landed when the altitude is within this of "
+            "landing_altitude_m ...", check=POSITIVE),
+        Key("landing_position_tolerance_m", NUMBER, "m", "... and the horizontal UAV-UGV distance is below this",
+            check=POSITIVE),
+    ), doc="Where the vehicles meet and when the UAV has landed."),
+    Section("obstacles", (
+        Key("position_m", VEC3, "m", "obstacle centre; must not contain a vehicle's start", paper="p_o, eq. (11)"),
+        Key("radius_m", NUMBER, "m", "obstacle radius", paper="r, eq. (11)", check=POSITIVE),
+    ), array=True, required=False, doc="Spherical obstacles, one [[obstacles]] entry each; none if left out. "
+       "Every vehicle avoids every obstacle."),
+    Section("avoidance", (
+        Key("fcr", NUMBER, "m^4/s (UGV), m^4/s^2 (UAV)", "repelling force constant of the virtual force",
+            paper="F_cr, eq. (12)", check=NON_NEGATIVE),
+        Key("safe_distance_m", NUMBER, "m", "the virtual force acts while the clearance d is in (0, q)",
+            paper="q, eq. (12)", check=POSITIVE),
+        Key("clearance", Choice(Clearance), "", '"paper": d = |p - p_o| - r^2 as printed; '
+            '"radius": d = |p - p_o| - r', paper="d_io, eq. (11)"),
+    ), doc="The virtual-force obstacle avoidance."),
+    Section("consensus", (
+        Key("k1", NUMBER, "1/s", "UGV gain on the UAV-UGV error p_a - p_g", paper="K_1, eq. (16)", check=POSITIVE),
+        Key("k2", NUMBER, "1/s", "UGV gain on the rendezvous error p_r - p_g", paper="K_2, eq. (16)",
+            check=POSITIVE),
+        Key("k3", NUMBER, "1/s^2", "UAV gain on the UGV-UAV error p_g - p_a", paper="K_3, eq. (17)",
+            check=POSITIVE),
+        Key("k4", NUMBER, "1/s", "UAV velocity damping", paper="K_4, eq. (17)", check=POSITIVE),
+    ), doc="Gains of the distributed consensus controllers (Fig. 2)."),
+    Section("joint", (
+        Key("k_r", NUMBER, "1/s", "weight on the UGV's rendezvous error", paper="K_rx = K_ry, eq. (14)",
+            check=NON_NEGATIVE),
+        Key("lqr_q", VEC2, "", "LQR state weights on [e, xdot_a], giving K_jc", paper="K_jc, eq. (13)",
+            check=Rule("> 0 (Q must make the plant detectable)", lambda v: v > 0)),
+        Key("lqr_r", VEC2, "", "LQR input weights on [v_g, v_a], giving K_jc", paper="K_jc, eq. (13)",
+            check=Rule("> 0 (R must be positive definite)", lambda v: v > 0)),
+    ), doc="The extended joint controller (Fig. 1); its gain K_jc is designed by LQR."),
+    Section("descent", (
+        Key("kp", NUMBER, "1/s^2", "proportional gain of the altitude PD during the descent",
+            paper="descent PD (Sec. III, [10])", check=POSITIVE),
+        Key("kd", NUMBER, "1/s", "derivative gain of the altitude PD", paper="descent PD (Sec. III, [10])",
+            check=POSITIVE),
+        Key("trigger_distance_m", NUMBER, "m", "the descent starts (and latches) when the horizontal UAV-UGV "
+            "distance first drops below this", check=POSITIVE),
+    ), doc="The UAV's descent onto the UGV."),
+    Section("home", (
+        Key("latitude_deg", NUMBER, "deg", "WGS-84 latitude of the paper frame's origin",
+            check=between(-90.0, 90.0, strict=True)),
+        Key("longitude_deg", NUMBER, "deg", "WGS-84 longitude of the origin", check=between(-180.0, 180.0)),
+        Key("altitude_m", NUMBER, "m", "altitude of the z = 0 plane above mean sea level",
+            check=between(-1000.0, 100_000.0)),
+    ), doc="Where the paper frame is on the Earth (GLOBAL_POSITION_INT, maps in ground stations)."),
+)
+
+SECTIONS: tuple[str, ...] = tuple(s.name for s in SCHEMA)
+
+
+def section(name: str) -> Section:
+    """The declared section called `name` (KeyError if there is none)."""
+    for declared in SCHEMA:
+        if declared.name == name:
+            return declared
+    raise KeyError(name)
