@@ -7,6 +7,7 @@ import typer
 from rvzcli.cli import (
     bench_commands,
     design_commands,
+    keys_commands,
     live_commands,
     run_commands,
     sweep_commands,
@@ -27,5 +28,6 @@ telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
 bench_commands.register(app)
+keys_commands.register(app)
 
 __all__ = ["app"]

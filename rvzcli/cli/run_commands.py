@@ -11,7 +11,7 @@ from rich.markup import escape
 
 from rvzcli.analysis.stability import run_warning
 from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
-from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.config.experiment import Experiment, load_experiment, require_one_pair
 from rvzcli.config.scenarios import scenario_path
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice
@@ -38,7 +38,7 @@ def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None) -
     if experiment is not None:
         if obstacles is not None:
             err_console.print(f"note: --obstacles {obstacles.value} ignored; {experiment} defines the obstacles")
-        return load_experiment(experiment)
+        return require_one_pair(load_experiment(experiment))
     chosen = obstacles or ObstacleSet.SCENARIO1
     if chosen is ObstacleSet.SCENARIO2:
         return load_experiment(scenario_path(2))

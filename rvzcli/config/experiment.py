@@ -35,7 +35,7 @@ from rvzcli.core.world import AvoidanceParams, Clearance, Obstacle
 __all__ = [
     "SECTIONS", "AvoidanceParams", "Clearance", "ControllerIds", "Experiment", "ExperimentError", "Obstacle",
     "UavSpec", "UgvSpec", "apply_overrides", "load_experiment", "load_raw", "parse_experiment",
-    "parse_experiment_data", "read_experiment_text", "to_toml",
+    "parse_experiment_data", "read_experiment_text", "require_one_pair", "to_toml",
 ]
 
 _V = TypeVar("_V")
@@ -211,6 +211,14 @@ class Experiment:
     @property
     def substeps_per_tick(self) -> int:
         return round(self.link.tick_s / self.sim.step_s)
+
+
+def require_one_pair(exp: Experiment) -> Experiment:
+    """`exp` if it has one UAV and one UGV, else its one-line ExperimentError. The engine flies one
+    pair for now; commands that write a run call this before they write anything."""
+    _only(exp.uavs, "UAV", exp.source)
+    _only(exp.ugvs, "UGV", exp.source)
+    return exp
 
 
 def _only(vehicles: Sequence[_V], kind: str, source: str) -> _V:
@@ -485,10 +493,13 @@ def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> N
 
 
 def _derived_default(exp: Experiment, section: str, key: str) -> Any:
-    """What a Derived key resolves to when the file leaves it out (written only when it differs)."""
-    if (section, key) == ("ugv", "rendezvous_point_m"):
+    """What a Derived key resolves to when the file leaves it out: a one-vehicle [uav]/[ugv] table
+    leaves such a key out when it has that value (so it is written as before several vehicles
+    existed); [[uav]]/[[ugv]] entries spell out lands_on and rendezvous_point_m."""
+    several = len(exp.uavs) > 1 or len(exp.ugvs) > 1
+    if (section, key) == ("ugv", "rendezvous_point_m") and not several:
         return exp.rendezvous.point_m
-    if (section, key) == ("uav", "lands_on") and len(exp.ugvs) == 1:
+    if (section, key) == ("uav", "lands_on") and not several:
         return exp.ugvs[0].system_id
     return None  # controller_id: None in the dataclass means derived
 

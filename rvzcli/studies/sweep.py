@@ -37,7 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from rvzcli.config.experiment import Experiment, apply_overrides, load_raw, parse_experiment_data, read_experiment_text
+from rvzcli.config.experiment import (
+    Experiment,
+    apply_overrides,
+    load_raw,
+    parse_experiment_data,
+    read_experiment_text,
+    require_one_pair,
+)
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice, simulate
 from rvzcli.engine.metrics import RunMetrics, Termination
@@ -268,7 +275,7 @@ def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
     base experiment's obstacle count (the metric columns depend on it)."""
     if not plan.runs:
         raise SweepError("the sweep has no runs")
-    experiments = {spec.run: plan.experiment(spec) for spec in plan.runs}
+    experiments = {spec.run: require_one_pair(plan.experiment(spec)) for spec in plan.runs}
     counts = {len(e.obstacles) for e in experiments.values()}
     if len(counts) > 1:
         raise SweepError("the runs of a sweep must all have the same number of obstacles")
