@@ -19,7 +19,7 @@ import copy
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, NamedTuple, TypeVar
 
@@ -167,16 +167,16 @@ class Experiment:
                  ugv: UgvSpec | None = None) -> None:
         """`uav=`/`ugv=` replace the only vehicle, so single-pair code's
         `dataclasses.replace(exp, uav=...)` keeps working (an error when there are several)."""
-        values = dict(locals())
-        for key, spare in (("uavs", uav), ("ugvs", ugv)):
-            if spare is not None:
-                _only(values[key], key[:-1].upper(), source)
-                values[key] = (spare,)
-        for key in ("uavs", "ugvs", "obstacles"):
-            values[key] = tuple(values[key])
-        for key in ("name", "description", "sim", "link", "uavs", "ugvs", "rendezvous", "obstacles",
-                    "avoidance", "consensus", "joint", "descent", "home", "source"):
-            object.__setattr__(self, key, values[key])
+        if uav is not None:
+            _only(uavs, "UAV", source)  # replacing the only UAV needs there to be only one
+            uavs = (uav,)
+        if ugv is not None:
+            _only(ugvs, "UGV", source)
+            ugvs = (ugv,)
+        given = locals()
+        for f in fields(Experiment):
+            value = given[f.name]
+            object.__setattr__(self, f.name, tuple(value) if f.name in ("uavs", "ugvs", "obstacles") else value)
 
     @property
     def uav(self) -> UavSpec:
