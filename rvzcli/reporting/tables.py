@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rich import box
 from rich.table import Table
@@ -15,9 +15,13 @@ from rich.text import Text
 from rvzcli.analysis.linear import consensus_loop, initial_axes, joint_loop, linear_efforts
 from rvzcli.config.experiment import Experiment
 from rvzcli.control.joint import lqr_gain
+from rvzcli.core.csvfiles import write_csv
 from rvzcli.engine.loop import RunResult
 from rvzcli.engine.metrics import Termination
 from rvzcli.studies.paper import CALIBRATED, PAPER_RESULTS, TABLE_NAMES
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 
 def _num(value: float | None, digits: int = 4) -> str:
@@ -105,14 +109,29 @@ def comparison_rows(results: Mapping[tuple[int, str], RunResult]) -> list[Compar
     return rows
 
 
+COMPARISON_COLUMNS = ("scenario", "metric", "controller", "rvz", "paper", "rel_diff")
+
+
+def comparison_frame(rows: Sequence[ComparisonRow]) -> pd.DataFrame:
+    """The comparison as compare.csv holds it: one row per (scenario, metric, controller); `rvz` and
+    `paper` in the metric's unit, `rel_diff` = (rvz - paper) / paper; NaN where the paper gives no
+    value (and `rvz` NaN where the run did not produce one, e.g. no landing)."""
+    import pandas as pd
+
+    nan = math.nan
+    return pd.DataFrame({
+        "scenario": pd.Series([r.scenario for r in rows], dtype="int64"),
+        "metric": pd.Series([r.metric for r in rows], dtype=str),
+        "controller": pd.Series([r.controller for r in rows], dtype=str),
+        "rvz": pd.Series([r.rvz for r in rows], dtype="float64"),
+        "paper": pd.Series([nan if r.paper is None else r.paper for r in rows], dtype="float64"),
+        "rel_diff": pd.Series([nan if r.rel_diff is None else r.rel_diff for r in rows], dtype="float64"),
+    }, columns=list(COMPARISON_COLUMNS))
+
+
 def write_comparison_csv(rows: Sequence[ComparisonRow], path: Path) -> None:
-    with path.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(("scenario", "metric", "controller", "rvz", "paper", "rel_diff"))
-        for r in rows:
-            writer.writerow((r.scenario, r.metric, r.controller, repr(r.rvz),
-                             "" if r.paper is None else repr(r.paper),
-                             "" if r.rel_diff is None else repr(r.rel_diff)))
+    """compare.csv: `comparison_frame`, with an empty cell where the paper gives no value."""
+    write_csv(comparison_frame(rows), path, blank_missing=("paper", "rel_diff"))
 
 
 def comparison_table(rows: Sequence[ComparisonRow], scenario: int) -> Table:

@@ -8,17 +8,14 @@ text says why; `metrics.csv` and `timeseries.csv` are written only when the run 
 
 from __future__ import annotations
 
-import csv
-import os
 import shutil
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Protocol
 
 from rvzcli.config.experiment import Experiment, to_toml
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import (
-    TIMESERIES_COLUMNS,
     ControllerChoice,
     ExternalController,
     ProgressCallback,
@@ -27,6 +24,7 @@ from rvzcli.engine.loop import (
     simulate,
 )
 from rvzcli.link.tlog import TlogWriter
+from rvzcli.studies.run_tables import MetricRow, read_metric_texts, write_run_tables
 
 DEFAULT_ROOT = Path("telemetry_logs")
 INCOMPLETE = "INCOMPLETE"
@@ -61,21 +59,8 @@ def claim_directory(path: Path, force: bool) -> Path:
     return path
 
 
-def _atomic_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> None:
-    tmp = path.with_suffix(path.suffix + ".part")
-    with tmp.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(header)
-        writer.writerows(rows)
-    os.replace(tmp, path)
-
-
 def _fmt(value: object) -> object:
     return repr(value) if isinstance(value, float) else value
-
-
-MetricRow = tuple[str, object, str, str]
-"""(metric, value, unit, description): one extra row of metrics.csv."""
 
 
 class ReportingTransport(Transport, Protocol):
@@ -105,23 +90,10 @@ def execute_run(
 
 
 def write_results(result: RunResult, run_dir: Path, extra_rows: Sequence[MetricRow] = ()) -> None:
-    _atomic_csv(run_dir / "timeseries.csv", TIMESERIES_COLUMNS,
-                ([_fmt(v) for v in row] for row in result.timeseries))
-    header_rows = [
-        ("experiment", result.experiment.name, "", "experiment name"),
-        ("controller", result.controller.value, "", "rendezvous controller"),
-    ]
-    metric_rows = [(m.name, _fmt(m.value), m.unit, m.description) for m in result.metrics.rows()]
-    link_rows = [
-        ("packets", result.packets, "", "MAVLink packets that crossed the link (all in run.tlog)"),
-        ("setpoints_accepted", result.setpoints_accepted, "", "setpoints the vehicles obeyed"),
-        ("setpoints_rejected", result.setpoints_rejected, "", "setpoints the vehicles refused"),
-    ]
-    _atomic_csv(run_dir / "metrics.csv", ("metric", "value", "unit", "description"),
-                [*header_rows, *metric_rows, *link_rows, *((m, _fmt(v), u, d) for m, v, u, d in extra_rows)])
+    """timeseries.csv and metrics.csv (`extra_rows` appended to the metrics), through pandas."""
+    write_run_tables(result, run_dir, extra_rows)
 
 
 def read_metrics(run_dir: Path) -> dict[str, str]:
     """metrics.csv as {metric: value-as-text}."""
-    with (run_dir / "metrics.csv").open(newline="", encoding="utf-8") as f:
-        return {row["metric"]: row["value"] for row in csv.DictReader(f)}
+    return read_metric_texts(run_dir)

@@ -1,0 +1,70 @@
+"""Every CSV file rvz writes or reads goes through here, with pandas.
+
+The bytes are those the csv module wrote before: a header line, `\\n` line ends, minimal quoting,
+floats as `repr` (the shortest text that reads back to the same double, `nan` for NaN), integers and
+strings as they are. pandas formats a float64 column exactly so (numpy's shortest round-trip
+digits, with `na_rep="nan"`), and a float in an object column with `str`, which is `repr` too.
+Columns named in `blank_missing` write NaN as an empty cell instead (compare.csv's paper values).
+
+Reading gives back the same doubles: pandas 3's parser rounds correctly (a test writes random
+doubles and reads them back bit for bit). pandas is imported on first use, so importing this module
+(and the CLI) stays cheap.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Collection, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+LINE_END = "\n"
+NAN_TEXT = "nan"  # repr(math.nan)
+
+
+def to_csv_text(frame: pd.DataFrame, *, index: bool = False, header: bool = True,
+                blank_missing: Collection[str] = ()) -> str:
+    """The CSV text of `frame` (see the module docstring for the format)."""
+    out = frame
+    if blank_missing:
+        out = frame.copy()
+        for column in blank_missing:
+            values = out[column].astype(object)
+            out[column] = values.where(values.notna(), "")
+    return out.to_csv(index=index, header=header, lineterminator=LINE_END, na_rep=NAN_TEXT)
+
+
+def write_csv(frame: pd.DataFrame, path: Path, *, index: bool = False,
+              blank_missing: Collection[str] = ()) -> None:
+    """Write `frame` to `path` atomically (a `.part` file beside it, then renamed over it)."""
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(to_csv_text(frame, index=index, blank_missing=blank_missing), encoding="utf-8", newline="")
+    os.replace(tmp, path)
+
+
+def append_csv_row(path: Path, row: Sequence[Any]) -> None:
+    """Append one row (cells already formatted, or ints/strings) and flush it to the OS."""
+    import pandas as pd
+
+    text = to_csv_text(pd.DataFrame([list(row)], dtype=object), header=False)
+    with path.open("a", encoding="utf-8", newline="") as f:
+        f.write(text)
+        f.flush()
+
+
+def read_csv(path: Path, *, index_col: str | None = None) -> pd.DataFrame:
+    """A CSV file with pandas' types: numbers as int64/float64 (`nan` and empty cells as NaN),
+    text as strings."""
+    import pandas as pd
+
+    return pd.read_csv(path, index_col=index_col, encoding="utf-8")
+
+
+def read_csv_text(path: Path, *, index_col: str | None = None) -> pd.DataFrame:
+    """A CSV file with every cell as the text written (empty cells as "", nothing converted)."""
+    import pandas as pd
+
+    return pd.read_csv(path, index_col=index_col, dtype=str, keep_default_na=False, encoding="utf-8")
