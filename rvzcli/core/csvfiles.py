@@ -14,6 +14,7 @@ doubles and reads them back bit for bit). pandas is imported on first use, so im
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,14 +58,25 @@ def append_csv_row(path: Path, row: Sequence[Any]) -> None:
 
 def read_csv(path: Path, *, index_col: str | None = None) -> pd.DataFrame:
     """A CSV file with pandas' types: numbers as int64/float64 (`nan` and empty cells as NaN),
-    text as strings."""
-    import pandas as pd
-
-    return pd.read_csv(path, index_col=index_col, encoding="utf-8")
+    text as strings. A row with more cells than the header is an error (ValueError)."""
+    return _strict_read(path, index_col)
 
 
 def read_csv_text(path: Path, *, index_col: str | None = None) -> pd.DataFrame:
-    """A CSV file with every cell as the text written (empty cells as "", nothing converted)."""
+    """A CSV file with every cell as the text written (empty cells as "", nothing converted).
+    A row with more cells than the header is an error (ValueError); a shorter row reads as if its
+    missing cells were empty."""
+    return _strict_read(path, index_col, dtype=str, keep_default_na=False)
+
+
+def _strict_read(path: Path, index_col: str | None, **options: Any) -> pd.DataFrame:
     import pandas as pd
 
-    return pd.read_csv(path, index_col=index_col, dtype=str, keep_default_na=False, encoding="utf-8")
+    with warnings.catch_warnings():
+        # pandas warns, and drops cells, when a first row is longer than the header
+        warnings.simplefilter("error", pd.errors.ParserWarning)
+        try:
+            return pd.read_csv(path, index_col=False if index_col is None else index_col, encoding="utf-8",
+                               **options)
+        except pd.errors.ParserWarning as exc:
+            raise ValueError(f"{path}: {exc}") from None

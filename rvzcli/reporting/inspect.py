@@ -8,7 +8,6 @@ outcome. All of it comes from pymavlink's reader (`logread.TlogReader`).
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -119,7 +118,7 @@ def run_outcome(run_dir: Path) -> RunOutcome | None:
     try:
         metrics = read_metrics(run_dir)
         termination = metrics["termination"]
-    except (OSError, UnicodeDecodeError, KeyError, csv.Error):
+    except (OSError, UnicodeDecodeError, KeyError, ValueError):  # ValueError: pandas cannot parse it
         return RunOutcome(True, "finished, but metrics.csv cannot be read")
     return RunOutcome(True, termination, metrics.get("experiment"), metrics.get("controller"),
                       _float(metrics.get("landing_time_s")), _float(metrics.get("end_time_s")))

@@ -17,8 +17,6 @@ validation (`experiment.apply_overrides` + `parse_experiment_data`).
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import json
 import math
@@ -33,15 +31,19 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rvzcli.config.experiment import Experiment, apply_overrides, load_raw, parse_experiment_data, read_experiment_text
+from rvzcli.core.csvfiles import append_csv_row, read_csv, read_csv_text, write_csv
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice, simulate
 from rvzcli.engine.metrics import RunMetrics, Termination
 from rvzcli.studies.runs import INCOMPLETE, _fmt, claim_directory, execute_run
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 PLAN_FILE = "sweep.json"
 TABLE_FILE = "sweep.csv"
@@ -279,14 +281,16 @@ def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
 
 
 class SweepTable:
-    """sweep.csv: appended row by row as runs finish, sorted once complete."""
+    """sweep.csv: appended row by row as runs finish, sorted once complete. Its cells are text as
+    `_cell` and `_fmt` make it (floats as repr); it is written and read with pandas."""
 
     def __init__(self, path: Path, header: Sequence[str]) -> None:
         self.path, self.header = path, list(header)
 
     def create(self) -> None:
-        with self.path.open("w", newline="", encoding="utf-8") as f:
-            csv.writer(f, lineterminator="\n").writerow(self.header)
+        import pandas as pd
+
+        write_csv(pd.DataFrame(columns=self.header), self.path)
 
     def finished_runs(self) -> set[int]:
         """Run numbers that already have a row; a last row cut short by a kill is dropped."""
@@ -297,36 +301,38 @@ class SweepTable:
             data = data[: data.rfind(b"\n") + 1]
             with self.path.open("r+b") as f:
                 f.truncate(len(data))
-        rows = list(csv.reader(io.StringIO(data.decode("utf-8"))))
-        if not rows or rows[0] != self.header:
+        try:
+            rows = read_csv_text(self.path)
+        except ValueError:  # pandas: no header line, or a row with more cells than the header
+            raise SweepError(f"{self.path}: not a table; the sweep directory is damaged") from None
+        if list(rows.columns) != self.header:
             raise SweepError(f"{self.path}: its columns are not this sweep's; the sweep directory is damaged")
         done = set()
-        for row in rows[1:]:
-            if len(row) != len(self.header) or not row[0].isdigit():
-                raise SweepError(f"{self.path}: a malformed row {row[:2]}; the sweep directory is damaged")
+        for row in rows.itertuples(index=False):  # the last column is a metric, never empty in a whole row
+            if not row[0].isdigit() or row[-1] == "":
+                raise SweepError(f"{self.path}: a malformed row {list(row[:2])}; the sweep directory is damaged")
             done.add(int(row[0]))
         return done
 
     def append(self, row: Sequence[object]) -> None:
-        with self.path.open("a", newline="", encoding="utf-8") as f:
-            csv.writer(f, lineterminator="\n").writerow(row)
-            f.flush()
+        append_csv_row(self.path, row)
 
     def sort(self) -> None:
-        with self.path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
-        body = sorted({int(r[0]): r for r in reversed(rows[1:])}.values(), key=lambda r: int(r[0]))
-        tmp = self.path.with_name(self.path.name + ".part")
-        with tmp.open("w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(rows[0])
-            writer.writerows(body)
-        os.replace(tmp, self.path)
+        rows = read_csv_text(self.path)
+        run = rows["run"].astype(int)
+        body = rows.assign(_run=run).drop_duplicates("_run", keep="first").sort_values("_run", kind="stable")
+        write_csv(body.drop(columns="_run"), self.path)
 
 
 def read_table(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
+    """sweep.csv's rows as {column: text as written}."""
+    return read_csv_text(path).to_dict("records")
+
+
+def read_sweep_frame(path: Path) -> pd.DataFrame:
+    """sweep.csv with pandas' types: `run` int, metrics float (NaN for nan), words as text; a
+    parameter column holds numbers, words, or JSON text for vectors (`[5, 4, 5]`)."""
+    return read_csv(path)
 
 
 # ------------------------------------------------------------------------------------ executing

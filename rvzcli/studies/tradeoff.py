@@ -19,7 +19,6 @@ front.
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -39,6 +38,7 @@ from rvzcli.analysis.poles import (
 from rvzcli.config.experiment import Experiment
 from rvzcli.control.consensus import ConsensusGains
 from rvzcli.control.joint import lqr_gain
+from rvzcli.core.csvfiles import write_csv
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice
 from rvzcli.studies.sweep import RunSpec, SweepPlan
@@ -286,16 +286,17 @@ def analyse(rows: Sequence[Mapping[str, str]], effort: EffortKind) -> list[Contr
 
 
 def write_tradeoff_csv(analysis: Sequence[ControllerTradeoff], effort: EffortKind, path: Path) -> None:
-    with path.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(("run", "controller", "base", "design", "poles", "gains", "termination",
-                         "landing_time_s", f"effort_{effort.value}", "on_front"))
-        for t in analysis:
-            on_front = {p.run for p in t.front}
-            for p in t.points:
-                writer.writerow((p.run, p.controller, "yes" if p.base else "", p.design, p.poles, p.gains,
-                                 p.termination, repr(p.landing_time_s), repr(p.effort),
-                                 "yes" if p.run in on_front else ""))
+    """tradeoff.csv: one row per run, with its landing time [s], its effort and whether it is on the front."""
+    import pandas as pd
+
+    rows = []
+    for t in analysis:
+        on_front = {p.run for p in t.front}
+        rows += [(p.run, p.controller, "yes" if p.base else "", p.design, p.poles, p.gains, p.termination,
+                  p.landing_time_s, p.effort, "yes" if p.run in on_front else "") for p in t.points]
+    columns = ["run", "controller", "base", "design", "poles", "gains", "termination", "landing_time_s",
+               f"effort_{effort.value}", "on_front"]
+    write_csv(pd.DataFrame(rows, columns=columns), path)
 
 
 COLOURS = {"consensus": "tab:blue", "joint": "tab:orange"}
