@@ -7,6 +7,7 @@ the key in one line (`ExperimentError`), so the CLI can print them and exit with
 from __future__ import annotations
 
 import copy
+import json
 import math
 import tomllib
 from collections.abc import Callable, Mapping
@@ -122,6 +123,12 @@ class Experiment:
 
     def without_obstacles(self) -> Experiment:
         return replace(self, name=f"{self.name}-no-obstacles", obstacles=())
+
+    def replace(self, overrides: Mapping[str, Any] | None = None, /, **keys: Any) -> Experiment:
+        """This experiment with dotted keys replaced, as `rvz sweep --set` takes them
+        (`exp.replace({"consensus.k1": 0.05, "obstacles.2.position_m.z": 2.0})`), validated as a file
+        is; an invalid value raises the file's ExperimentError, naming `<source> with KEY=VALUE`."""
+        return override_experiment(self, {**(overrides or {}), **keys})
 
     @property
     def substeps_per_tick(self) -> int:
@@ -376,6 +383,25 @@ def apply_overrides(data: Mapping[str, Any], overrides: Mapping[str, Any], sourc
     for dotted, value in overrides.items():
         _set_dotted(out, dotted, value, source)
     return out
+
+
+def override_text(value: Any) -> str:
+    """An override value as messages and sweep.csv write it: numbers as repr, text as is, else JSON."""
+    if isinstance(value, float | int) and not isinstance(value, bool):
+        return repr(value)
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def overridden_source(source: str, overrides: Mapping[str, Any]) -> str:
+    """`scenario1.toml with consensus.k4=0.1, descent.kp=0.02`: how errors name an overridden experiment."""
+    text = ", ".join(f"{k}={override_text(v)}" for k, v in overrides.items())
+    return f"{source} with {text}" if text else source
+
+
+def override_experiment(exp: Experiment, overrides: Mapping[str, Any]) -> Experiment:
+    """`exp` with dotted keys replaced: its TOML data, `apply_overrides`, the file's validation."""
+    source = overridden_source(exp.source, overrides)
+    return parse_experiment_data(apply_overrides(load_raw(to_toml(exp), source), overrides, source), source)
 
 
 def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> None:

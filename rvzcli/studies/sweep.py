@@ -35,7 +35,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rvzcli.config.experiment import Experiment, apply_overrides, load_raw, parse_experiment_data, read_experiment_text
+from rvzcli.config.experiment import (
+    Experiment,
+    apply_overrides,
+    load_raw,
+    overridden_source,
+    override_text,
+    parse_experiment_data,
+    read_experiment_text,
+)
 from rvzcli.core.csvfiles import append_csv_row, read_csv, read_csv_text, write_csv
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice, simulate
@@ -188,8 +196,7 @@ class SweepPlan:
 
     def experiment(self, spec: RunSpec) -> Experiment:
         """The run's experiment, validated exactly as a file would be."""
-        overrides = ", ".join(f"{k}={_cell(v)}" for k, v in spec.overrides.items())
-        source = f"{self.base_source} with {overrides}" if overrides else self.base_source
+        source = overridden_source(self.base_source, spec.overrides)
         raw = load_raw(self.base_text, self.base_source)
         return parse_experiment_data(apply_overrides(raw, spec.overrides, source), source)
 
@@ -207,7 +214,7 @@ class SweepPlan:
     def row_prefix(self, spec: RunSpec) -> list[str]:
         return [str(spec.run), spec.controller.value,
                 *(spec.tags.get(k, "") for k in self.tag_keys),
-                *(_cell(spec.overrides[k]) if k in spec.overrides else "" for k in self.parameter_keys)]
+                *(override_text(spec.overrides[k]) if k in spec.overrides else "" for k in self.parameter_keys)]
 
     def to_json(self) -> str:
         return json.dumps({
@@ -237,14 +244,6 @@ def _union(mappings: Iterable[Mapping[str, Any]]) -> list[str]:
     for m in mappings:
         keys.update(dict.fromkeys(m))
     return list(keys)
-
-
-def _cell(value: Any) -> str:
-    if isinstance(value, float | int) and not isinstance(value, bool):
-        return str(_fmt(value))
-    if isinstance(value, str):
-        return value
-    return json.dumps(value)
 
 
 def metric_names(n_obstacles: int) -> list[str]:
@@ -282,7 +281,7 @@ def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
 
 class SweepTable:
     """sweep.csv: appended row by row as runs finish, sorted once complete. Its cells are text as
-    `_cell` and `_fmt` make it (floats as repr); it is written and read with pandas."""
+    `override_text` and `_fmt` make it (floats as repr); it is written and read with pandas."""
 
     def __init__(self, path: Path, header: Sequence[str]) -> None:
         self.path, self.header = path, list(header)
