@@ -32,11 +32,9 @@ from rvzcli.studies.sweep import (
     SweepError,
     SweepStatus,
     build_plan,
-    dask_backend,
-    default_jobs,
+    choose_backend,
     grid_points,
     parse_set,
-    process_backend,
     read_table,
     sample_points,
 )
@@ -74,15 +72,8 @@ def sweep_progress(quiet: bool) -> Progress:
     )
 
 
-def choose_backend(jobs: int | None, cluster: str | None) -> Backend:
-    if cluster is not None:
-        if jobs is not None:
-            raise SweepError("--jobs and --cluster exclude each other (the cluster has its own workers)")
-        return dask_backend(cluster)
-    if jobs is not None and jobs < 1:
-        raise SweepError(f"--jobs must be at least 1, got {jobs}")
-    return process_backend(jobs if jobs is not None else default_jobs(),
-                           lambda message: err_console.print(escape(message), soft_wrap=True))
+def cli_backend(jobs: int | None, cluster: str | None) -> Backend:
+    return choose_backend(jobs, cluster, lambda message: err_console.print(escape(message), soft_wrap=True))
 
 
 def run_with_progress(sweep: Sweep, backend: Backend, quiet: bool, label: str) -> SweepStatus:
@@ -142,7 +133,7 @@ def sweep_command(
         if keep_tlogs and cluster is not None:
             raise SweepError("--keep-tlogs is local only: a cluster's workers would write the tlogs on "
                              "their own disks")
-        backend = choose_backend(jobs, cluster)
+        backend = cli_backend(jobs, cluster)
         if resume is not None:
             _refuse_with_resume(EXPERIMENT=experiment, **{"--set": set_, "--sample": sample,
                                 "--controller": controller, "--out": out, "--keep-tlogs": keep_tlogs})
@@ -227,7 +218,7 @@ def tradeoff_command(
     """Landing time against effort across consensus pole placements and joint LQR weights: the
     Pareto front, with the file's gains placed on it (tradeoff.png, tradeoff.csv)."""
     with user_errors():
-        backend = choose_backend(jobs, cluster)
+        backend = cli_backend(jobs, cluster)
         if resume is not None:
             _refuse_with_resume(EXPERIMENT=experiment, **{"--out": out, "--duration": duration})
             sweep = Sweep.open(resume)

@@ -258,10 +258,17 @@ def build_plan(experiment_path: Path, points: Sequence[Mapping[str, Any]],
                controllers: Sequence[ControllerChoice], keep_tlogs: bool = False,
                description: str = "") -> SweepPlan:
     """Every point under every controller; point-major order (run 0..N-1)."""
-    text = read_experiment_text(experiment_path)
+    return plan_runs(read_experiment_text(experiment_path), str(experiment_path), points, controllers,
+                     keep_tlogs, description)
+
+
+def plan_runs(base_text: str, base_source: str, points: Sequence[Mapping[str, Any]],
+              controllers: Sequence[ControllerChoice], keep_tlogs: bool = False,
+              description: str = "") -> SweepPlan:
+    """`build_plan` for an experiment given as its TOML text, named `base_source` in messages."""
     unique = list(dict.fromkeys(controllers))
     runs = tuple(RunSpec(i, c, dict(p)) for i, (p, c) in enumerate(itertools.product(points, unique)))
-    return SweepPlan(text, str(experiment_path), runs, keep_tlogs, description)
+    return SweepPlan(base_text, base_source, runs, keep_tlogs, description)
 
 
 def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
@@ -458,6 +465,17 @@ def dask_backend(address: str) -> Backend:
 
 def default_jobs() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def choose_backend(jobs: int | None, cluster: str | None, notify: Callable[[str], None] | None = None) -> Backend:
+    """`jobs` worker processes (None: one per core), or the Dask scheduler at `cluster`."""
+    if cluster is not None:
+        if jobs is not None:
+            raise SweepError("--jobs and --cluster exclude each other (the cluster has its own workers)")
+        return dask_backend(cluster)
+    if jobs is not None and jobs < 1:
+        raise SweepError(f"--jobs must be at least 1, got {jobs}")
+    return process_backend(jobs if jobs is not None else default_jobs(), notify)
 
 
 # ---------------------------------------------------------------------------------------- sweeps
