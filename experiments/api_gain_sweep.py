@@ -1,6 +1,6 @@
 """A small gain sweep with rvz's Python API: the consensus landing time against K1 (eq. 16).
 
-    .venv/bin/python experiments/api_gain_sweep.py [EXPERIMENT.toml] [--k1 0.01,0.02,0.03] [--out FIGURE.png]
+    .venv/bin/python experiments/api_gain_sweep.py [EXPERIMENT.toml] [--k1 0.01,0.02,0.03] [--out FIGURE.png] [--jobs N]
 
 Prints one line per K1 and draws landing time [s] against K1 [1/s] (README, "Using rvz from Python").
 """
@@ -22,10 +22,11 @@ def main() -> None:
     parser.add_argument("experiment", nargs="?", default="experiments/scenario1.toml")
     parser.add_argument("--k1", default="0.01,0.02,0.03,0.04,0.05", help="comma-separated K1 values [1/s]")
     parser.add_argument("--out", default="landing_vs_k1.png", help="the figure")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     args = parser.parse_args()
 
     k1_values = [float(v) for v in args.k1.split(",")]
-    table = rvzcli.sweep(args.experiment, {"consensus.k1": k1_values}, controllers="consensus", jobs=None)
+    table = rvzcli.sweep(args.experiment, {"consensus.k1": k1_values}, controllers="consensus", jobs=args.jobs)
 
     for k1, outcome, landing_s in zip(table["consensus.k1"], table["termination"], table["landing_time_s"],
                                       strict=True):
