@@ -355,3 +355,9 @@ def test_scenario_files_and_controller_names():
     assert [len(rvzcli.load_experiment(rvzcli.scenario_file(n)).obstacles) for n in (1, 2)] == [2, 3]
     with pytest.raises(api.ApiError, match="unknown scenario 3"):
         rvzcli.scenario_file(3)
+
+
+def test_the_readme_shows_the_script_as_it_is():
+    readme = (ROOT / "README.md").read_text()
+    script = (ROOT / "experiments" / "api_gain_sweep.py").read_text()
+    assert f"```python\n{script}```" in readme
