@@ -231,8 +231,8 @@ def sweep(experiment: Experiment | PathLike, parameters: Mapping[str, SweepValue
         plan = plan_runs(to_toml(experiment), experiment.source, points, choices, keep_tlogs, "rvzcli.sweep")
     else:
         plan = build_plan(Path(experiment), points, choices, keep_tlogs, "rvzcli.sweep")
-    if keep_tlogs and cluster is not None:
-        raise ApiError("keep_tlogs is local only: a cluster's workers would write the tlogs on their own disks")
+    if keep_tlogs and (cluster is not None or out is None):
+        raise ApiError("keep_tlogs needs out= and no cluster (the runs' directories are kept under out/runs)")
     backend = choose_backend(None if cluster is not None else jobs, cluster)
     if out is not None:
         return read_sweep_frame(Sweep.start(plan, Path(out), force).run(backend).table)

@@ -278,6 +278,8 @@ def test_sweep_refusals(short_file: Path):
         rvzcli.sweep(short_file, {"consensus.k1": "0.01:0.05"})
     with pytest.raises(api.ApiError, match="unknown controller"):
         rvzcli.sweep(short_file, {"consensus.k1": [0.02]}, controllers="lqr")
+    with pytest.raises(api.ApiError, match="keep_tlogs needs out="):
+        rvzcli.sweep(short_file, {"consensus.k1": [0.02]}, keep_tlogs=True)
 
 
 # ------------------------------------------------------------------------------------------- tlogs
