@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rvzcli.control.avoidance import Obstacle, clearance, obstacle_rows, virtual_force
+from rvzcli.control.avoidance import clearance, obstacle_rows, virtual_force
+from rvzcli.core.world import Obstacle
 
 OBSTACLE = Obstacle((1.0, 2.0, 0.0), 0.2)
 FCR, Q = 0.03, 1.0

@@ -9,8 +9,7 @@ from typer.testing import CliRunner
 from conftest import scenario, shortened
 from rvzcli.cli import app
 from rvzcli.engine.loop import ControllerChoice
-from rvzcli.studies.bench import Engine
-from rvzcli.studies.bench import profile_breakdown, sweep_cases
+from rvzcli.studies.bench import Engine, profile_breakdown, sweep_cases
 
 runner = CliRunner()
 

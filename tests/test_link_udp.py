@@ -16,9 +16,9 @@ from conftest import EXPERIMENTS, scenario
 from rvzcli.config.experiment import ExperimentError, parse_experiment
 from rvzcli.engine.loop import EXTERNAL, EngineRun
 from rvzcli.engine.world import build_world
-from rvzcli.onboard.state import REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 from rvzcli.link.signing import SignatureCheck, SigningKeyError, load_signing_key
 from rvzcli.live.udp import Direction, Framer, LinkAddress, LinkAddressError, UdpPort, parse_link_address
+from rvzcli.onboard.state import REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
 KEY = hashlib.sha256(b"test key").digest()
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from conftest import scenario, shortened
-from rvzcli.core import frames
 from rvzcli.control import registry
 from rvzcli.control.base import Known
+from rvzcli.core import frames
 from rvzcli.engine.loop import ControllerChoice, EngineRun
 from rvzcli.studies.runs import claim_directory, execute_run
 

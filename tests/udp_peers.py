@@ -13,7 +13,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.config.experiment import Experiment
-from rvzcli.engine.loop import EXTERNAL, ControllerChoice, RunResult
+from rvzcli.engine.loop import EXTERNAL, RunResult
 from rvzcli.live.transport import LiveOptions, LiveTransport
 from rvzcli.live.udp import Direction, LinkAddress, UdpPort
 from rvzcli.studies.runs import claim_directory, execute_run

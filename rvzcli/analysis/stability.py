@@ -21,7 +21,6 @@ from rvzcli.analysis.gains import ConsensusGains, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import PoleInfo, consensus_poles, format_pole, sorted_poles
 from rvzcli.config.experiment import Experiment
-from rvzcli.engine.loop import ControllerChoice
 
 BARELY_STABLE_RATE_1_S = 0.005
 """A loop is 'barely stable' when its slowest pole's real part lies in (-0.005, 0) 1/s."""
@@ -81,13 +80,14 @@ def stability_report(exp: Experiment) -> list[LoopStability]:
     return [consensus_stability(exp), joint_stability(exp), descent_stability(exp)]
 
 
-def loops_for(exp: Experiment, choice: ControllerChoice) -> list[LoopStability]:
-    """The loops a run with this controller closes."""
-    horizontal = consensus_stability(exp) if choice is ControllerChoice.CONSENSUS else joint_stability(exp)
-    return [horizontal, descent_stability(exp)]
+def loops_for(exp: Experiment, choice: str) -> list[LoopStability]:
+    """The loops a run with this controller closes (the paper's two have linear models; another
+    plug-in's horizontal loop is its own affair, its descent is the shared PD)."""
+    horizontal = {"consensus": consensus_stability, "joint": joint_stability}.get(str(choice))
+    return [*([horizontal(exp)] if horizontal is not None else []), descent_stability(exp)]
 
 
-def run_warning(exp: Experiment, choice: ControllerChoice) -> str | None:
+def run_warning(exp: Experiment, choice: str) -> str | None:
     """One line for `rvz simulate` when a loop it will close is unstable or barely stable."""
     weak = [loop for loop in loops_for(exp, choice) if loop.verdict() is not Verdict.STABLE]
     if not weak:

@@ -12,8 +12,9 @@ from rich.table import Table
 from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
 from rvzcli.cli.run_commands import resolve_experiment
 from rvzcli.config.experiment import Experiment
+from rvzcli.control.choice import EXTERNAL
 from rvzcli.core.errors import RvzError
-from rvzcli.engine.loop import EXTERNAL, RunResult
+from rvzcli.engine.results import RunResult
 from rvzcli.link.signing import load_signing_key
 from rvzcli.live.transport import LiveOptions, LiveTransport, Pacing
 from rvzcli.live.udp import Direction, UdpPort, parse_link_address

@@ -11,10 +11,11 @@ from rich.markup import escape
 
 from rvzcli.analysis.stability import run_warning
 from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
-from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.config.experiment import Experiment, load_experiment, require_one_pair
 from rvzcli.config.scenarios import scenario_path
+from rvzcli.control import registry
+from rvzcli.control.choice import ControllerChoice
 from rvzcli.core.errors import RvzError
-from rvzcli.engine.loop import ControllerChoice
 from rvzcli.reporting.plot import write_comparison_plots
 from rvzcli.reporting.tables import comparison_table, run_summary
 from rvzcli.studies.compare import run_comparison
@@ -33,12 +34,15 @@ class ScenarioChoice(StrEnum):
     ALL = "all"
 
 
-def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None) -> Experiment:
-    """An explicit file wins; otherwise the paper's scenario picked by the obstacle count."""
+def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None,
+                       several_pairs: bool = False) -> Experiment:
+    """An explicit file wins; otherwise the paper's scenario picked by the obstacle count. Only an
+    in-process `rvz simulate` flies several pairs (live links and serve take one)."""
     if experiment is not None:
         if obstacles is not None:
             err_console.print(f"note: --obstacles {obstacles.value} ignored; {experiment} defines the obstacles")
-        return load_experiment(experiment)
+        exp = load_experiment(experiment)
+        return exp if several_pairs else require_one_pair(exp)
     chosen = obstacles or ObstacleSet.SCENARIO1
     if chosen is ObstacleSet.SCENARIO2:
         return load_experiment(scenario_path(2))
@@ -50,9 +54,10 @@ def simulate_command(
     experiment: Annotated[Path | None, typer.Argument(
         help="Experiment TOML file. Without it, the paper's scenario chosen by --obstacles.",
         show_default=False)] = None,
-    controller: Annotated[ControllerChoice, typer.Option(
-        "--controller", "-c", help="Rendezvous controller: the extended joint controller "
-        "(eq. 13-15) or the distributed consensus controllers (eq. 16-18).")] = ControllerChoice.CONSENSUS,
+    controller: Annotated[str, typer.Option(
+        "--controller", "-c", help="Rendezvous controller plug-in: " + ", ".join(registry.names())
+        + " (joint: eq. 13-15; consensus: eq. 16-18), or the path of a plug-in file (NAME.py, see the "
+        "README's 'Writing a controller').")] = ControllerChoice.CONSENSUS.value,
     obstacles: Annotated[ObstacleSet | None, typer.Option(
         "--obstacles", "-n", help="Paper scenario when no file is given: 2 = scenario 1, "
         "3 = scenario 2, 0 = scenario 1 without obstacles (default 2).", show_default=False)] = None,
@@ -74,7 +79,8 @@ def simulate_command(
 ) -> None:
     """Run one experiment: writes run.tlog, metrics.csv, timeseries.csv and experiment.toml."""
     with user_errors():
-        exp = resolve_experiment(experiment, obstacles)
+        exp = resolve_experiment(experiment, obstacles, several_pairs=link is None)
+        registry.get(controller)  # an unknown name or a broken plug-in file: one line, before anything is written
         warning = run_warning(exp, controller)
         if warning is not None:
             err_console.print(escape(warning), soft_wrap=True)
@@ -86,10 +92,10 @@ def simulate_command(
         if speed is not None or connect_timeout is not None:
             raise RvzError("--speed and --connect-timeout need --link")
         run_dir = claim_directory(
-            out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{controller.value}"),
+            out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{Path(controller).stem}"),
             force)
         with progress_bar(quiet) as bar:
-            task = bar.add_task(f"{exp.name} / {controller.value}", total=exp.sim.duration_s, sim_time="")
+            task = bar.add_task(f"{exp.name} / {Path(controller).stem}", total=exp.sim.duration_s, sim_time="")
             result = execute_run(exp, controller, run_dir, lambda t, _total: bar.update(
                 task, completed=t, sim_time=f"t = {t:6.1f} s"))
     console.print(run_summary(result, run_dir))

@@ -14,35 +14,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 from numba import njit
 from numba import types as nt
 
 from rvzcli.core.layout import layout
-from rvzcli.core.signals import Vec3
+from rvzcli.core.world import Obstacle
 
 ObstacleColumns = layout("ObstacleColumns", ["x_m", "y_m", "z_m", "radius_m"])
-
-
-class Clearance(Enum):
-    PAPER = "paper"  # d = |p - p_o| - r^2, eq. (11) as printed
-    RADIUS = "radius"  # d = |p - p_o| - r, the distance to the obstacle's surface
-
-
-@dataclass(frozen=True, slots=True)
-class Obstacle:
-    position_m: Vec3
-    radius_m: float
-
-
-@dataclass(frozen=True, slots=True)
-class AvoidanceParams:
-    fcr: float  # repelling force constant F_cr [m^4/s or m^4/s^2: the unit of the channel it adds to]
-    safe_distance_m: float  # q
-    clearance: Clearance
 
 
 def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:

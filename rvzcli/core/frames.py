@@ -12,12 +12,10 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
-from numba import njit
-from numba import types as nt
 
 from rvzcli.core.layout import layout
-from rvzcli.core.numerics import hypot2, remainder
 from rvzcli.core.signals import Vec3
+from rvzcli.core.wgs84 import WGS84_A_M, WGS84_E2
 
 
 def enu_to_ned(v: Vec3) -> Vec3:
@@ -28,10 +26,11 @@ def ned_to_enu(v: Vec3) -> Vec3:
     return (v[1], v[0], -v[2])
 
 
-@njit(nt.float64(nt.float64), cache=True)
 def heading_enu_to_ned(psi_rad: float) -> float:
     """ENU heading (CCW from east) to NED yaw (CW from north), wrapped to (-pi, pi]."""
-    return remainder(math.pi / 2.0 - psi_rad, 2.0 * math.pi)
+    from rvzcli.core import frames_compiled  # numba, imported only when a conversion is wanted
+
+    return frames_compiled.heading_enu_to_ned(psi_rad)
 
 
 def heading_ned_to_enu(yaw_rad: float) -> float:
@@ -52,10 +51,6 @@ def attitude_enu_to_ned(roll: float, pitch: float, yaw: float) -> Vec3:
 # ellipsoidal height (the geoid undulation is constant over a scene of metres, so heights above
 # home are exact and absolute altitudes carry the usual AMSL offset).
 
-WGS84_A_M = 6378137.0  # semi-major axis
-WGS84_F = 1.0 / 298.257223563  # flattening
-WGS84_E2 = WGS84_F * (2.0 - WGS84_F)  # first eccentricity squared
-RAD_TO_DEG = 180.0 / math.pi  # math.degrees' factor
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,27 +67,6 @@ def _geodetic_to_ecef(p: Geodetic) -> Vec3:
     n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)  # prime-vertical radius
     r = (n + p.altitude_m) * math.cos(lat)
     return (r * math.cos(lon), r * math.sin(lon), (n * (1.0 - WGS84_E2) + p.altitude_m) * math.sin(lat))
-
-
-def _ecef_to_geodetic(x: float, y: float, z: float) -> Geodetic:
-    lat, lon, h = _ecef_to_geodetic_deg(x, y, z, 2.0)
-    return Geodetic(lat, lon, h)
-
-
-@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64), cache=True)
-def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[float, float, float]:
-    """Bowring-style fixed-point iteration; 6 rounds reach float precision anywhere near the surface.
-    Latitude and longitude [deg] (math.degrees' factor), height [m]. `two` is 2.0, passed at run time
-    so that `sin(lat) ** two` stays libm's pow, as CPython's `** 2` is (a constant would be folded
-    into a product by the compiler, which rounds differently)."""
-    p = hypot2(x, y)
-    lat = math.atan2(z, p * (1.0 - WGS84_E2))
-    h = 0.0
-    for _ in range(6):
-        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** two)
-        h = p / math.cos(lat) - n
-        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
-    return lat * RAD_TO_DEG, math.atan2(y, x) * RAD_TO_DEG, h
 
 
 @cache
@@ -112,20 +86,12 @@ def tangent_plane(home: Geodetic) -> np.ndarray:
     return np.array([x0, y0, z0, *e, *n, *u])
 
 
-@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[::1], nt.float64), cache=True)
-def enu_to_geodetic_deg(de: float, dn: float, du: float, plane: np.ndarray, two: float
-                        ) -> tuple[float, float, float]:
-    """A point of the paper frame (ENU [m] from the home of `plane`) to latitude, longitude [deg] and
-    height [m] on WGS-84 (`two` = 2.0, see _ecef_to_geodetic_deg)."""
-    x = plane[0] + de * plane[3] + dn * plane[6] + du * plane[9]
-    y = plane[1] + de * plane[4] + dn * plane[7] + du * plane[10]
-    z = plane[2] + de * plane[5] + dn * plane[8] + du * plane[11]
-    return _ecef_to_geodetic_deg(x, y, z, two)
-
-
 def enu_to_geodetic(position_m: Vec3, home: Geodetic) -> Geodetic:
     """A point of the paper frame (ENU [m] from `home`) to WGS-84 latitude, longitude, altitude."""
-    lat, lon, h = enu_to_geodetic_deg(position_m[0], position_m[1], position_m[2], tangent_plane(home), 2.0)
+    from rvzcli.core import frames_compiled  # numba, imported only when a conversion is wanted
+
+    lat, lon, h = frames_compiled.enu_to_geodetic_deg(position_m[0], position_m[1], position_m[2],
+                                                      tangent_plane(home), 2.0)
     return Geodetic(lat, lon, h)
 
 

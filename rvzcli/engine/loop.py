@@ -10,49 +10,24 @@ a time so that packets can cross to and from the outside between them.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from enum import StrEnum
-from typing import Protocol
 
 import numpy as np
 
 from rvzcli.config.experiment import Experiment
 from rvzcli.control import registry
 from rvzcli.control.base import ControllerPlugin, no_update
+from rvzcli.control.choice import EXTERNAL, ControllerChoice
 from rvzcli.core.errors import RvzError
 from rvzcli.engine import tick as T
+from rvzcli.engine.interfaces import ProgressCallback, Transport
 from rvzcli.engine.layout import RUNNING, ControllerInts, GlobalInts, Globals
-from rvzcli.engine.metrics import Termination
 from rvzcli.engine.results import TIMESERIES_COLUMNS, RunResult, build_result, termination_of
 from rvzcli.engine.world import World, build_world
 from rvzcli.link.tlog import TlogWriter
 from rvzcli.onboard import uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import VehicleInts
 
-
-class ControllerChoice(StrEnum):
-    """The paper's two controllers (every plug-in is selected by its name; these are two of them)."""
-
-    JOINT = "joint"
-    CONSENSUS = "consensus"
-
-
-EXTERNAL = "external"  # no controller in the process: the vehicles obey setpoints from beyond it (rvz serve)
 MAX_RATE_HZ = 1000.0  # time_boot_ms has 1 ms resolution: faster ticks could not be told apart
-ProgressCallback = Callable[[float, float], None]
-
-
-class Transport(Protocol):
-    """Carries a run's link beyond the process (rvzcli.live); without one the run is self-contained."""
-
-    def start(self, run: EngineRun) -> None: ...
-
-    def exchange(self, run: EngineRun, k: int, time_s: float) -> None:
-        """After the vehicles' telemetry of tick k: forward it, pace, take in and answer what arrived."""
-
-    def finish(self, run: EngineRun, time_s: float, termination: Termination) -> None: ...
-
-
 class EngineError(RvzError):
     pass
 

@@ -1,4 +1,6 @@
-"""What a run leaves: its `RunResult` (metrics, timeseries, link counters), read off the world."""
+"""What a run leaves: its `RunResult` (metrics, timeseries, link counters), read off the world.
+
+Light to import (no numba): reports and studies use these types without loading the engine."""
 
 from __future__ import annotations
 
@@ -11,14 +13,13 @@ from typing import TYPE_CHECKING, overload
 import numpy as np
 
 from rvzcli.config.experiment import Experiment
-from rvzcli.control.descent import Memory
 from rvzcli.engine.layout import COLLISION, DIVERGED, LANDED, ControllerInts, GlobalInts, Globals, PairFloats, PairInts
 from rvzcli.engine.metrics import RunMetrics, Termination
-from rvzcli.engine.world import World
 from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
 if TYPE_CHECKING:
     from rvzcli.engine.loop import EngineRun
+    from rvzcli.engine.world import World
 
 TIMESERIES_COLUMNS = (
     "time_s",
@@ -125,6 +126,8 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
 
 
 def _descent_start(w: World, p: int) -> float | None:
+    from rvzcli.control.descent import Memory  # numba: this module stays light to import
+
     for c in range(w.ci.shape[0]):
         if w.ci[c, ControllerInts.pair] == p and w.ci[c, ControllerInts.descends] != 0:
             started = float(w.memory[c, Memory.started_s])

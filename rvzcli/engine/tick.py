@@ -21,7 +21,7 @@ from numba import types as nt
 
 from rvzcli.control.base import UPDATE_TYPE, Command, Known
 from rvzcli.control.descent import Memory
-from rvzcli.core.frames import enu_to_geodetic_deg, heading_enu_to_ned
+from rvzcli.core.frames_compiled import enu_to_geodetic_deg, heading_enu_to_ned
 from rvzcli.core.numerics import hypot2, norm3, round_half_even
 from rvzcli.engine.layout import (
     COLLISION,

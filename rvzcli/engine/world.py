@@ -10,12 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from rvzcli.config.experiment import Experiment
-from rvzcli.control.avoidance import Clearance, obstacle_rows
+from rvzcli.config.experiment import Experiment, UavSpec, UgvSpec
+from rvzcli.control.avoidance import obstacle_rows
 from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core import frames
 from rvzcli.core.errors import RvzError
+from rvzcli.core.world import Clearance
 from rvzcli.engine import messages as msg
 from rvzcli.engine.layout import (
     CONTROLLER_INTS,
@@ -128,16 +129,15 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     return world, vehicles
 
 
-def _pairs(exp: Experiment) -> list[tuple[object, object]]:
-    return [(exp.uav, exp.ugv)]
+def _pairs(exp: Experiment) -> list[tuple[UavSpec, UgvSpec]]:
+    return list(exp.pairs)
 
 
-def _rendezvous(exp: Experiment, ugv: object) -> tuple[float, float, float]:
-    point = getattr(ugv, "rendezvous_point_m", None)
-    return tuple(point) if point is not None else exp.rendezvous.point_m  # type: ignore[return-value]
+def _rendezvous(exp: Experiment, ugv: UgvSpec) -> tuple[float, float, float]:
+    return ugv.rendezvous_point_m
 
 
-def _vehicle_rows(v: Vehicle, spec: object, vf: np.ndarray, vi: np.ndarray, vp: np.ndarray) -> None:
+def _vehicle_rows(v: Vehicle, spec: UavSpec | UgvSpec, vf: np.ndarray, vi: np.ndarray, vp: np.ndarray) -> None:
     s = spec
     if v.kind == KIND_UAV:
         vf[:quadrotor.STATE_SIZE] = quadrotor.initial_state(s.position_m, s.heading_rad)  # type: ignore[attr-defined]
@@ -155,9 +155,8 @@ def _vehicle_rows(v: Vehicle, spec: object, vf: np.ndarray, vi: np.ndarray, vp: 
 
 
 def _controller_id(exp: Experiment, pair: int, speaks_as: str) -> int:
-    base = {"joint": exp.link.joint_controller_id, "uav": exp.link.uav_controller_id,
-            "ugv": exp.link.ugv_controller_id}[speaks_as]
-    return base + 3 * pair
+    """The system id a pair's controller role speaks as (rvzcli.config.experiment.controller_ids)."""
+    return int(getattr(exp.controller_ids(pair), speaks_as))
 
 
 def _allowed_sources(exp: Experiment, pair: int, plugin: ControllerPlugin | None, member: str) -> set[int]:
@@ -168,7 +167,7 @@ def _allowed_sources(exp: Experiment, pair: int, plugin: ControllerPlugin | None
     return {_controller_id(exp, pair, role.speaks_as) for role in plugin.roles}
 
 
-def _controllers(exp: Experiment, plugin: ControllerPlugin | None, pairs: list[tuple[object, object]],
+def _controllers(exp: Experiment, plugin: ControllerPlugin | None, pairs: list[tuple[UavSpec, UgvSpec]],
                  vehicles: list[Vehicle]) -> tuple[np.ndarray, ...]:
     roles = plugin.roles if plugin is not None else ()
     count = len(pairs) * len(roles)
@@ -197,7 +196,7 @@ def _controllers(exp: Experiment, plugin: ControllerPlugin | None, pairs: list[t
     return ci, heard, targets, cparams, memory
 
 
-def _common(exp: Experiment, ugv: object) -> np.ndarray:
+def _common(exp: Experiment, ugv: UgvSpec) -> np.ndarray:
     row = np.zeros(COMMON_SIZE)
     a, d = exp.avoidance, exp.descent
     row[Common.fcr], row[Common.safe_distance_m] = a.fcr, a.safe_distance_m

@@ -10,7 +10,8 @@ from rich.progress import Progress
 
 from rvzcli.config.experiment import Experiment, load_experiment
 from rvzcli.config.scenarios import scenario_path
-from rvzcli.engine.loop import ControllerChoice, RunResult
+from rvzcli.control.choice import ControllerChoice
+from rvzcli.engine.results import RunResult
 from rvzcli.reporting.tables import ComparisonRow, comparison_notes, comparison_rows, write_comparison_csv
 from rvzcli.studies.runs import execute_run
 

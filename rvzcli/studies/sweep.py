@@ -17,8 +17,6 @@ validation (`experiment.apply_overrides` + `parse_experiment_data`).
 
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import json
 import math
@@ -33,15 +31,28 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from rvzcli.config.experiment import Experiment, apply_overrides, load_raw, parse_experiment_data, read_experiment_text
+from rvzcli.config.experiment import (
+    Experiment,
+    apply_overrides,
+    load_raw,
+    overridden_source,
+    override_text,
+    parse_experiment_data,
+    read_experiment_text,
+    require_one_pair,
+)
+from rvzcli.control.choice import ControllerChoice
+from rvzcli.core.csvfiles import append_csv_row, read_csv, read_csv_text, write_csv
 from rvzcli.core.errors import RvzError
-from rvzcli.engine.loop import ControllerChoice, simulate
 from rvzcli.engine.metrics import RunMetrics, Termination
 from rvzcli.studies.runs import INCOMPLETE, _fmt, claim_directory, execute_run
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 PLAN_FILE = "sweep.json"
 TABLE_FILE = "sweep.csv"
@@ -186,8 +197,7 @@ class SweepPlan:
 
     def experiment(self, spec: RunSpec) -> Experiment:
         """The run's experiment, validated exactly as a file would be."""
-        overrides = ", ".join(f"{k}={_cell(v)}" for k, v in spec.overrides.items())
-        source = f"{self.base_source} with {overrides}" if overrides else self.base_source
+        source = overridden_source(self.base_source, spec.overrides)
         raw = load_raw(self.base_text, self.base_source)
         return parse_experiment_data(apply_overrides(raw, spec.overrides, source), source)
 
@@ -205,7 +215,7 @@ class SweepPlan:
     def row_prefix(self, spec: RunSpec) -> list[str]:
         return [str(spec.run), spec.controller.value,
                 *(spec.tags.get(k, "") for k in self.tag_keys),
-                *(_cell(spec.overrides[k]) if k in spec.overrides else "" for k in self.parameter_keys)]
+                *(override_text(spec.overrides[k]) if k in spec.overrides else "" for k in self.parameter_keys)]
 
     def to_json(self) -> str:
         return json.dumps({
@@ -237,14 +247,6 @@ def _union(mappings: Iterable[Mapping[str, Any]]) -> list[str]:
     return list(keys)
 
 
-def _cell(value: Any) -> str:
-    if isinstance(value, float | int) and not isinstance(value, bool):
-        return str(_fmt(value))
-    if isinstance(value, str):
-        return value
-    return json.dumps(value)
-
-
 def metric_names(n_obstacles: int) -> list[str]:
     """The names `RunMetrics.rows()` gives a run with this many obstacles."""
     clearances = (math.nan,) * n_obstacles
@@ -257,10 +259,17 @@ def build_plan(experiment_path: Path, points: Sequence[Mapping[str, Any]],
                controllers: Sequence[ControllerChoice], keep_tlogs: bool = False,
                description: str = "") -> SweepPlan:
     """Every point under every controller; point-major order (run 0..N-1)."""
-    text = read_experiment_text(experiment_path)
+    return plan_runs(read_experiment_text(experiment_path), str(experiment_path), points, controllers,
+                     keep_tlogs, description)
+
+
+def plan_runs(base_text: str, base_source: str, points: Sequence[Mapping[str, Any]],
+              controllers: Sequence[ControllerChoice], keep_tlogs: bool = False,
+              description: str = "") -> SweepPlan:
+    """`build_plan` for an experiment given as its TOML text, named `base_source` in messages."""
     unique = list(dict.fromkeys(controllers))
     runs = tuple(RunSpec(i, c, dict(p)) for i, (p, c) in enumerate(itertools.product(points, unique)))
-    return SweepPlan(text, str(experiment_path), runs, keep_tlogs, description)
+    return SweepPlan(base_text, base_source, runs, keep_tlogs, description)
 
 
 def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
@@ -268,7 +277,7 @@ def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
     base experiment's obstacle count (the metric columns depend on it)."""
     if not plan.runs:
         raise SweepError("the sweep has no runs")
-    experiments = {spec.run: plan.experiment(spec) for spec in plan.runs}
+    experiments = {spec.run: require_one_pair(plan.experiment(spec)) for spec in plan.runs}
     counts = {len(e.obstacles) for e in experiments.values()}
     if len(counts) > 1:
         raise SweepError("the runs of a sweep must all have the same number of obstacles")
@@ -279,14 +288,16 @@ def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
 
 
 class SweepTable:
-    """sweep.csv: appended row by row as runs finish, sorted once complete."""
+    """sweep.csv: appended row by row as runs finish, sorted once complete. Its cells are text as
+    `override_text` and `_fmt` make it (floats as repr); it is written and read with pandas."""
 
     def __init__(self, path: Path, header: Sequence[str]) -> None:
         self.path, self.header = path, list(header)
 
     def create(self) -> None:
-        with self.path.open("w", newline="", encoding="utf-8") as f:
-            csv.writer(f, lineterminator="\n").writerow(self.header)
+        import pandas as pd
+
+        write_csv(pd.DataFrame(columns=self.header), self.path)
 
     def finished_runs(self) -> set[int]:
         """Run numbers that already have a row; a last row cut short by a kill is dropped."""
@@ -297,36 +308,38 @@ class SweepTable:
             data = data[: data.rfind(b"\n") + 1]
             with self.path.open("r+b") as f:
                 f.truncate(len(data))
-        rows = list(csv.reader(io.StringIO(data.decode("utf-8"))))
-        if not rows or rows[0] != self.header:
+        try:
+            rows = read_csv_text(self.path)
+        except ValueError:  # pandas: no header line, or a row with more cells than the header
+            raise SweepError(f"{self.path}: not a table; the sweep directory is damaged") from None
+        if list(rows.columns) != self.header:
             raise SweepError(f"{self.path}: its columns are not this sweep's; the sweep directory is damaged")
         done = set()
-        for row in rows[1:]:
-            if len(row) != len(self.header) or not row[0].isdigit():
-                raise SweepError(f"{self.path}: a malformed row {row[:2]}; the sweep directory is damaged")
+        for row in rows.itertuples(index=False):  # the last column is a metric, never empty in a whole row
+            if not row[0].isdigit() or row[-1] == "":
+                raise SweepError(f"{self.path}: a malformed row {list(row[:2])}; the sweep directory is damaged")
             done.add(int(row[0]))
         return done
 
     def append(self, row: Sequence[object]) -> None:
-        with self.path.open("a", newline="", encoding="utf-8") as f:
-            csv.writer(f, lineterminator="\n").writerow(row)
-            f.flush()
+        append_csv_row(self.path, row)
 
     def sort(self) -> None:
-        with self.path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.reader(f))
-        body = sorted({int(r[0]): r for r in reversed(rows[1:])}.values(), key=lambda r: int(r[0]))
-        tmp = self.path.with_name(self.path.name + ".part")
-        with tmp.open("w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(rows[0])
-            writer.writerows(body)
-        os.replace(tmp, self.path)
+        rows = read_csv_text(self.path)
+        run = rows["run"].astype(int)
+        body = rows.assign(_run=run).drop_duplicates("_run", keep="first").sort_values("_run", kind="stable")
+        write_csv(body.drop(columns="_run"), self.path)
 
 
 def read_table(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="", encoding="utf-8") as f:
-        return list(csv.DictReader(f))
+    """sweep.csv's rows as {column: text as written}."""
+    return read_csv_text(path).to_dict("records")
+
+
+def read_sweep_frame(path: Path) -> pd.DataFrame:
+    """sweep.csv with pandas' types: `run` int, metrics float (NaN for nan), words as text; a
+    parameter column holds numbers, words, or JSON text for vectors (`[5, 4, 5]`)."""
+    return read_csv(path)
 
 
 # ------------------------------------------------------------------------------------ executing
@@ -356,6 +369,8 @@ def execute_task(task: RunTask) -> RunOutcome:
         if task.run_dir is not None:
             result = execute_run(task.experiment, task.controller, claim_directory(Path(task.run_dir), True))
         else:
+            from rvzcli.engine.loop import simulate  # numba: loaded by the process that runs
+
             result = simulate(task.experiment, task.controller)
     except Exception as exc:
         return RunOutcome(task.run, error=f"{type(exc).__name__}: {exc}")
@@ -453,6 +468,17 @@ def dask_backend(address: str) -> Backend:
 
 def default_jobs() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def choose_backend(jobs: int | None, cluster: str | None, notify: Callable[[str], None] | None = None) -> Backend:
+    """`jobs` worker processes (None: one per core), or the Dask scheduler at `cluster`."""
+    if cluster is not None:
+        if jobs is not None:
+            raise SweepError("--jobs and --cluster exclude each other (the cluster has its own workers)")
+        return dask_backend(cluster)
+    if jobs is not None and jobs < 1:
+        raise SweepError(f"--jobs must be at least 1, got {jobs}")
+    return process_backend(jobs if jobs is not None else default_jobs(), notify)
 
 
 # ---------------------------------------------------------------------------------------- sweeps
