@@ -204,7 +204,7 @@ def test_a_run_in_memory_is_the_written_run_without_files(api_run: api.Run, shor
 
 
 def test_simulate_refusals(api_run: api.Run, short_file: Path, tmp_path: Path):
-    with pytest.raises(api.ApiError, match="unknown controller .pid.: expected one of consensus, joint"):
+    with pytest.raises(api.ApiError, match=r"unknown controller 'pid': expected one of consensus, joint"):
         rvzcli.simulate(short_file, controller="pid")
     with pytest.raises(rvzcli.RvzError, match="already holds a run"):
         rvzcli.simulate(short_file, out=api_run.directory)

@@ -130,7 +130,8 @@ def simulate(
     n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)
     per_call = max(1, min(n_ticks, round(1.0 / tick_s)))
     run = EngineRun(exp, plugin, tlog, per_call)
-    T.check_clearance(run.world)  # the start counts for the least clearances too
+    w = run.world
+    T.check_clearance(w.vf, w.vi, w.minc, w.obstacles)  # the start counts for the least clearances too
     if transport is not None:
         transport.start(run)
     stepped = transport is not None or (plugin is not None and not plugin.compiled)

@@ -11,7 +11,7 @@ from rvzcli.link import wire
 
 def _values(name: str) -> tuple[wire.MessageLayout, type[IntEnum]]:
     message = wire.layout_by_name(name)
-    fields = [(field, message.index(field)) for field in message.names]
+    fields = [(field, message.index(field)) for field in message.field_names]
     return message, IntEnum(f"{name.title().replace('_', '')}Values", fields)  # type: ignore[return-value]
 
 

@@ -8,6 +8,10 @@ time order) and obeys it or counts why not -> the lost-link hold -> the timeseri
 plants advance by step_s until the next tick, with the metrics and the termination checks at every
 step. `run_ticks` does all of it for compiled controllers; the Python driver calls the same phases
 one at a time when a peer is live or a controller is plain Python.
+
+The phases are compiled without numba's reference counting (`_nrt=False`): they allocate nothing
+(every array lives in the world) and only borrow the arrays their caller holds, and counting each
+access to a world's array cost more than the physics (0.35 s against 0.08 s per scenario-1 run).
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ OA = VehicleFloats.avoidance_x
 
 # ------------------------------------------------------------------------------------- the link
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def next_seq(seqs: np.ndarray, col: int) -> int:
     """The sender's sequence number for its next packet, which then advances mod 256."""
     seq = seqs[col]
@@ -56,22 +60,23 @@ def next_seq(seqs: np.ndarray, col: int) -> int:
     return seq
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def log_packet(w, n: int, stamp: int) -> None:  # type: ignore[no-untyped-def]
     """Count the packet in w.pkt[:n] and append its tlog record (8-byte big-endian stamp, packet)."""
-    w.gi[GlobalInts.packets] += 1
-    if w.gi[GlobalInts.write_tlog] == 0:
+    gi, tbuf, pkt = w.gi, w.tbuf, w.pkt  # each access of a world's array costs a reference count: once
+    gi[GlobalInts.packets] += 1
+    if gi[GlobalInts.write_tlog] == 0:
         return
-    o = w.gi[GlobalInts.tlog_bytes]
+    o = gi[GlobalInts.tlog_bytes]
     for i in range(8):
-        w.tbuf[o + i] = (stamp >> (56 - 8 * i)) & 0xFF
+        tbuf[o + i] = (stamp >> (56 - 8 * i)) & 0xFF
     for i in range(n):
-        w.tbuf[o + 8 + i] = w.pkt[i]
-    w.gi[GlobalInts.tlog_bytes] = o + 8 + n
-    w.gi[GlobalInts.tlog_records] += 1
+        tbuf[o + 8 + i] = pkt[i]
+    gi[GlobalInts.tlog_bytes] = o + 8 + n
+    gi[GlobalInts.tlog_records] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def send(w, header: np.ndarray, table: np.ndarray, sysid: int, compid: int, seq: int, stamp: int) -> int:  # type: ignore[no-untyped-def]
     """Encode w.values as a packet into w.pkt and log it; its length, or 0 if a value cannot be put on
     the wire (the run then ends: diverged)."""
@@ -83,27 +88,27 @@ def send(w, header: np.ndarray, table: np.ndarray, sysid: int, compid: int, seq:
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def tlog_stamp(w, t: float) -> int:  # type: ignore[no-untyped-def]
     """The tlog timestamp of simulated time t [us since the epoch, the low two bits (link id) 0]."""
     return (w.gi[GlobalInts.epoch_us] + round_half_even(t * 1e6)) & ~3
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def time_boot_ms(t: float) -> int:
     return round_half_even(t * 1000.0) & 0xFFFFFFFF
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def heartbeat(w, mav_type: int, autopilot: int, base_mode: int) -> None:  # type: ignore[no-untyped-def]
-    v = w.values
+    v, gi = w.values, w.gi
     v[Hb.type], v[Hb.autopilot], v[Hb.base_mode], v[Hb.custom_mode] = mav_type, autopilot, base_mode, 0.0
-    v[Hb.system_status], v[Hb.mavlink_version] = w.gi[GlobalInts.state_active], w.gi[GlobalInts.mavlink_version]
+    v[Hb.system_status], v[Hb.mavlink_version] = gi[GlobalInts.state_active], gi[GlobalInts.mavlink_version]
 
 
 # ------------------------------------------------------------------------------- the vehicles
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type: ignore[no-untyped-def]
     """Vehicle v's telemetry of the tick, in NED (N = y, E = x, D = -z): logged, and its
     LOCAL_POSITION_NED delivered to whoever hears it."""
@@ -134,12 +139,12 @@ def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type
         send(w, w.gpi_h, w.gpi_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def int16_clamped(value: float) -> int:
     return max(-32768, min(32767, round_half_even(value)))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def global_position(w, ms: int, px: float, py: float, pz: float, vx: float, vy: float, vz: float,  # type: ignore[no-untyped-def]
                     yaw_ned: float) -> None:
     """GLOBAL_POSITION_INT's values: WGS-84 from the home, velocities NED [cm/s], heading [cdeg]."""
@@ -154,25 +159,26 @@ def global_position(w, ms: int, px: float, py: float, pz: float, vx: float, vy: 
     a[Gpi.hdg] = hdg + 36000 if hdg < 0 else hdg
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def deliver_local_position(w, n: int) -> None:  # type: ignore[no-untyped-def]
     """Decode the LOCAL_POSITION_NED in w.pkt once (CRC checked) and keep it, in the paper frame, in
     the `known` row of every controller that hears its sender."""
-    if wire.decode(w.lpn_h, w.lpn_t, w.pkt, n, w.values) < 0:
+    a, pkt = w.values, w.pkt
+    if wire.decode(w.lpn_h, w.lpn_t, pkt, n, a) < 0:
         w.gi[GlobalInts.decode_errors] += 1
         return
-    v = w.by_sysid[int(w.pkt[5])]
+    v = w.by_sysid[int(pkt[5])]
     if v < 0:
         return
-    a = w.values
-    for k in range(w.listen_start[v], w.listen_start[v + 1]):
-        row = w.known[w.listen_ctrl[k], w.listen_slot[k]]
+    known, start, ctrl, slot = w.known, w.listen_start, w.listen_ctrl, w.listen_slot
+    for k in range(start[v], start[v + 1]):
+        row = known[ctrl[k], slot[k]]
         row[Known.time_s] = a[Lpn.time_boot_ms] / 1000.0
         row[Known.x_m], row[Known.y_m], row[Known.z_m] = a[Lpn.y], a[Lpn.x], -a[Lpn.z]
         row[Known.vx_m_s], row[Known.vy_m_s], row[Known.vz_m_s] = a[Lpn.vy], a[Lpn.vx], -a[Lpn.vz]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def deliver_setpoint(w, n: int, signature_verdict: int) -> int:  # type: ignore[no-untyped-def]
     """Decode the SET_POSITION_TARGET_LOCAL_NED in w.pkt once; the vehicle it is addressed to checks
     it (rvzcli.onboard.setpoint_checks) and obeys it or counts why not. Returns the vehicle's index
@@ -209,7 +215,7 @@ def deliver_setpoint(w, n: int, signature_verdict: int) -> int:  # type: ignore[
 
 # ---------------------------------------------------------------------------- the controllers
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> None:  # type: ignore[no-untyped-def]
     """Controller c's packets of the tick: HEARTBEAT (when due), a setpoint per command in w.out[c]
     (its own term plus the virtual force, in NED), the descent's STATUSTEXT once; each setpoint is
@@ -220,9 +226,10 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
         heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0)
         send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
     ms = time_boot_ms(t)
+    targets, outs = w.targets[c], w.out[c]
     for j in range(count):
-        v = w.targets[c, j]
-        out = w.out[c, j]
+        v = targets[j]
+        out = outs[j]
         east = out[Command.feedback_x] + out[Command.avoidance_x]
         north = out[Command.feedback_y] + out[Command.avoidance_y]
         up = out[Command.feedback_z] + out[Command.avoidance_z]
@@ -239,24 +246,25 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
             a[Text.text + i] = w.text[i] if i < w.gi[GlobalInts.text_length] else 0
         a[Text.id] = a[Text.chunk_seq] = 0
         send(w, w.st_h, w.st_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)  # read by nobody
+    vfs, vis = w.vf, w.vi
     for j in range(count):
-        vf = w.vf[w.targets[c, j]]
+        vf = vfs[targets[j]]
         for i in range(3):
-            vf[FB + i] = w.out[c, j, Command.feedback_x + i]
-            vf[OA + i] = w.out[c, j, Command.avoidance_x + i]
-        w.vi[w.targets[c, j], VehicleInts.commanded] = 1
+            vf[FB + i] = outs[j, Command.feedback_x + i]
+            vf[OA + i] = outs[j, Command.avoidance_x + i]
+        vis[targets[j], VehicleInts.commanded] = 1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def setpoint_values(w, ms: int, v: int, north: float, east: float, down: float) -> None:  # type: ignore[no-untyped-def]
     """SET_POSITION_TARGET_LOCAL_NED for vehicle v: an acceleration to a UAV, a velocity to a UGV."""
-    a = w.values
+    a, vi, gi = w.values, w.vi[v], w.gi
     for i in range(w.spt_h[3]):
         a[i] = 0.0
-    a[Spt.time_boot_ms], a[Spt.target_system] = ms, w.vi[v, VehicleInts.system_id]
-    a[Spt.target_component], a[Spt.coordinate_frame] = w.gi[GlobalInts.vehicle_component], w.gi[GlobalInts.frame]
-    a[Spt.type_mask] = w.vi[v, VehicleInts.type_mask]
-    if w.vi[v, VehicleInts.kind] == KIND_UAV:
+    a[Spt.time_boot_ms], a[Spt.target_system] = ms, vi[VehicleInts.system_id]
+    a[Spt.target_component], a[Spt.coordinate_frame] = gi[GlobalInts.vehicle_component], gi[GlobalInts.frame]
+    a[Spt.type_mask] = vi[VehicleInts.type_mask]
+    if vi[VehicleInts.kind] == KIND_UAV:
         a[Spt.afx], a[Spt.afy], a[Spt.afz] = north, east, down
     else:
         a[Spt.vx], a[Spt.vy], a[Spt.vz] = north, east, down
@@ -264,12 +272,12 @@ def setpoint_values(w, ms: int, v: int, north: float, east: float, down: float) 
 
 # ------------------------------------------------------------------------------- the tick
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def tick_time(w, k: int) -> float:  # type: ignore[no-untyped-def]
     return k * w.g[Globals.tick_s]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def begin_tick(w, k: int) -> None:  # type: ignore[no-untyped-def]
     """Every vehicle's telemetry of tick k."""
     t = tick_time(w, k)
@@ -279,14 +287,14 @@ def begin_tick(w, k: int) -> None:  # type: ignore[no-untyped-def]
         vehicle_report(w, v, t, beat, stamp)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def send_commands(w, c: int, k: int, count: int) -> None:  # type: ignore[no-untyped-def]
     """Controller c's turn once its update has written `count` commands into w.out[c]."""
     t = tick_time(w, k)
     controller_send(w, c, t, k % w.gi[GlobalInts.heartbeat_every] == 0, tlog_stamp(w, t), count)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def inject(w, n: int, signature_verdict: int, k: int) -> int:  # type: ignore[no-untyped-def]
     """A packet from beyond the process, in w.pkt[:n]: logged at tick k's time and, if it is a
     setpoint, checked and obeyed like any other. Returns the obeying vehicle's index or -1."""
@@ -296,7 +304,7 @@ def inject(w, n: int, signature_verdict: int, k: int) -> int:  # type: ignore[no
     return deliver_setpoint(w, n, signature_verdict)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def end_tick(w, k: int) -> int:  # type: ignore[no-untyped-def]
     """The lost-link hold, tick k's timeseries rows, then the plants until the next tick. Returns the
     termination code (RUNNING while the run goes on)."""
@@ -309,19 +317,18 @@ def end_tick(w, k: int) -> int:  # type: ignore[no-untyped-def]
     return advance(w, k)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def finish(w, code: int, who: int, obstacle: int, t: float) -> int:  # type: ignore[no-untyped-def]
     w.gi[GlobalInts.termination], w.gi[GlobalInts.who], w.gi[GlobalInts.obstacle] = code, who, obstacle
     w.g[Globals.end_s] = t
     return code
 
 
-@njit(cache=True)
-def command_parts(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
-    """The command vehicle v holds, as (own term x, y, z, virtual force x, y, z): an in-process
-    controller's parts; for an external controller's setpoint the split is unknown (NaN, the total
-    in the setpoint); zero before the first."""
-    vf, vi = w.vf[v], w.vi[v]
+@njit(cache=True, _nrt=False)
+def command_parts(vf: np.ndarray, vi: np.ndarray) -> tuple:
+    """The command a vehicle (its rows of w.vf, w.vi) holds, as (own term x, y, z, virtual force x,
+    y, z): an in-process controller's parts; for an external controller's setpoint the split is
+    unknown (NaN, the total in the setpoint); zero before the first."""
     if vi[VehicleInts.external] != 0:
         if vi[VehicleInts.has_setpoint] == 0 and vi[VehicleInts.holding] == 0:
             return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
@@ -329,142 +336,144 @@ def command_parts(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
     return (vf[FB], vf[FB + 1], vf[FB + 2], vf[OA], vf[OA + 1], vf[OA + 2])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def record_rows(w, t: float) -> None:  # type: ignore[no-untyped-def]
     """One timeseries row per pair (rvzcli.engine.results.TIMESERIES_COLUMNS)."""
-    for p in range(w.pi.shape[0]):
-        a, g = w.pi[p, PairInts.uav], w.pi[p, PairInts.ugv]
-        ua, ug = w.vf[a], w.vf[g]
-        row = w.rows[w.gi[GlobalInts.rows]]
-        w.gi[GlobalInts.rows] += 1
+    pi, pf, vfs, rows, gi = w.pi, w.pf, w.vf, w.rows, w.gi
+    for p in range(pi.shape[0]):
+        a, g = pi[p, PairInts.uav], pi[p, PairInts.ugv]
+        ua, ug = vfs[a], vfs[g]
+        row = rows[gi[GlobalInts.rows]]
+        gi[GlobalInts.rows] += 1
         ax, ay, az, gx, gy = ua[0], ua[2], ua[4], ug[0], ug[1]
         row[0], row[1], row[2], row[3], row[4], row[5], row[6] = t, ax, ay, az, gx, gy, ug[2]
         row[7], row[8] = ax - gx, ay - gy
-        row[9], row[10] = w.pf[p, PairFloats.rendezvous_x_m] - gx, w.pf[p, PairFloats.rendezvous_y_m] - gy
-        gu0, gu1, _, go0, go1, _ = command_parts(w, g)
-        au0, au1, au2, ao0, ao1, ao2 = command_parts(w, a)
+        row[9], row[10] = pf[p, PairFloats.rendezvous_x_m] - gx, pf[p, PairFloats.rendezvous_y_m] - gy
+        gu0, gu1, _, go0, go1, _ = command_parts(ug, w.vi[g])
+        au0, au1, au2, ao0, ao1, ao2 = command_parts(ua, w.vi[a])
         row[11], row[12], row[13], row[14] = gu0, gu1, go0, go1
         row[15], row[16], row[17], row[18], row[19], row[20] = au0, au1, au2, ao0, ao1, ao2
 
 
-@njit(cache=True)
-def effort_terms(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
-    """(x, y) of the controller's own term and of the total command vehicle v holds, for eq. (24)."""
-    fb0, fb1, _, oa0, oa1, _ = command_parts(w, v)
-    if w.vi[v, VehicleInts.external] != 0 and w.vi[v, VehicleInts.has_setpoint] + w.vi[v, VehicleInts.holding] > 0:
-        return fb0, fb1, w.vf[v, SP], w.vf[v, SP + 1]  # what crossed the wire (or the hold)
+@njit(cache=True, _nrt=False)
+def effort_terms(vf: np.ndarray, vi: np.ndarray) -> tuple:
+    """(x, y) of the controller's own term and of the total command a vehicle holds, for eq. (24)."""
+    fb0, fb1, _, oa0, oa1, _ = command_parts(vf, vi)
+    if vi[VehicleInts.external] != 0 and vi[VehicleInts.has_setpoint] + vi[VehicleInts.holding] > 0:
+        return fb0, fb1, vf[SP], vf[SP + 1]  # what crossed the wire (or the hold)
     return fb0, fb1, fb0 + oa0, fb1 + oa1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
     """The plants from tick k to tick k + 1 at step_s, with the metrics and the termination checks
     (divergence, collision, landing, in that order) after every step. A pair whose UAV has landed is
     frozen (the UAV sits on the deck; its metrics stop, as a single pair's do when its run ends)."""
-    dt, tick = w.g[Globals.step_s], w.g[Globals.tick_s]
-    n = w.vi.shape[0]
-    live = np.empty(n, np.bool_)
-    terms = np.empty((n, 4))
+    vf, vi, vp, g = w.vf, w.vi, w.vp, w.g
+    dt, tick = g[Globals.step_s], g[Globals.tick_s]
+    n = vi.shape[0]
+    live, terms = w.live, w.terms
     for v in range(n):
-        live[v] = w.pi[w.vi[v, VehicleInts.pair], PairInts.landed] == 0
-        terms[v, 0], terms[v, 1], terms[v, 2], terms[v, 3] = effort_terms(w, v)
+        live[v] = w.pi[vi[v, VehicleInts.pair], PairInts.landed] == 0
+        terms[v, 0], terms[v, 1], terms[v, 2], terms[v, 3] = effort_terms(vf[v], vi[v])
     for j in range(w.gi[GlobalInts.substeps]):
         t = k * tick + (j + 1) * dt
-        w.g[Globals.end_s] = t
+        g[Globals.end_s] = t
         for v in range(n):
             if live[v]:
-                step_vehicle(w, v, dt, terms[v])
+                step_vehicle(vf[v], vp[v], vi[v, VehicleInts.kind], dt, terms[v])
         code = check_termination(w, t)
         if code != RUNNING:
             return code
     for v in range(n):
-        if live[v] and w.vi[v, VehicleInts.kind] != KIND_UAV:
-            ugv_autopilot.note_velocity(w.vf[v], w.vf[v, SP:SP + 3], w.vp[v])
+        if live[v] and vi[v, VehicleInts.kind] != KIND_UAV:
+            ugv_autopilot.note_velocity(vf[v], vf[v, SP:SP + 3], vp[v])
     return RUNNING
 
 
-@njit(cache=True)
-def step_vehicle(w, v: int, dt: float, terms: np.ndarray) -> None:  # type: ignore[no-untyped-def]
-    """One plant step of vehicle v with the setpoint it holds; its effort (eq. 24) and path length."""
-    vf = w.vf[v]
+@njit(cache=True, _nrt=False)
+def step_vehicle(vf: np.ndarray, vp: np.ndarray, kind: int, dt: float, terms: np.ndarray) -> None:
+    """One plant step of a vehicle (its row of w.vf, of w.vp) with the setpoint it holds; its effort
+    (eq. 24) and path length."""
     x0, y0, z0 = vf[0], vf[2], vf[4]
-    if w.vi[v, VehicleInts.kind] == KIND_UAV:
-        uav_autopilot.step(vf, dt, vf[SP:SP + 3], w.vp[v])
+    if kind == KIND_UAV:
+        uav_autopilot.step(vf, dt, vf[SP:SP + 3], vp)
         vf[VehicleFloats.distance_m] += norm3(vf[0] - x0, vf[2] - y0, vf[4] - z0)  # math.dist
     else:
         x0, y0 = vf[0], vf[1]
-        ugv_autopilot.step(vf, dt, vf[SP:SP + 3], w.vp[v])
+        ugv_autopilot.step(vf, dt, vf[SP:SP + 3], vp)
         vf[VehicleFloats.distance_m] += hypot2(vf[0] - x0, vf[1] - y0)
     f0, f1, t0, t1 = terms[0], terms[1], terms[2], terms[3]
     vf[VehicleFloats.effort_controller] += (f0 * f0 + f1 * f1) * dt
     vf[VehicleFloats.effort_total] += (t0 * t0 + t1 * t1) * dt
 
 
-@njit(cache=True)
-def position(w, v: int) -> tuple:  # type: ignore[no-untyped-def]
-    vf = w.vf[v]
-    if w.vi[v, VehicleInts.kind] == KIND_UAV:
-        return vf[0], vf[2], vf[4]
-    return vf[0], vf[1], 0.0
+@njit(cache=True, _nrt=False)
+def position(vf: np.ndarray, vi: np.ndarray, v: int) -> tuple:
+    """Vehicle v's true position (paper frame): a UGV is at z = 0."""
+    if vi[v, VehicleInts.kind] == KIND_UAV:
+        return vf[v, 0], vf[v, 2], vf[v, 4]
+    return vf[v, 0], vf[v, 1], 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
+    vf, vi = w.vf, w.vi  # the arrays once (each attribute access of the world costs a reference count)
     bound = w.g[Globals.divergence_distance_m]
-    for v in range(w.vi.shape[0]):
-        size = 12 if w.vi[v, VehicleInts.kind] == KIND_UAV else 3
+    for v in range(vi.shape[0]):
+        size = 12 if vi[v, VehicleInts.kind] == KIND_UAV else 3
         for i in range(size):
-            if not math.isfinite(w.vf[v, i]):
+            if not math.isfinite(vf[v, i]):
                 return finish(w, DIVERGED, v, -1, t)
-        x, y, z = position(w, v)
+        x, y, z = position(vf, vi, v)
         if abs(x) > bound or abs(y) > bound or abs(z) > bound:
             return finish(w, DIVERGED, v, -1, t)
-    hit = check_clearance(w)
+    hit = check_clearance(vf, vi, w.minc, w.obstacles)
     if hit >= 0:
-        n = w.vi.shape[0]
+        n = vi.shape[0]
         return finish(w, COLLISION, hit % n, hit // n, t)
     return check_landing(w, t)
 
 
-@njit(cache=True)
-def check_clearance(w) -> int:  # type: ignore[no-untyped-def]
-    """Least clearances |p - p_o| - r (math.dist, as CPython) into w.minc; returns obstacle * n +
+@njit(cache=True, _nrt=False)
+def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray) -> int:
+    """Least clearances |p - p_o| - r (math.dist, as CPython) into minc; returns obstacle * n +
     vehicle of the first collision (obstacles in order, then vehicles), or -1."""
     hit = -1
-    n = w.vi.shape[0]
-    obs = w.obstacles
+    n = vi.shape[0]
     for i in range(obs.shape[0]):
         ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3]
         for v in range(n):
-            x, y, z = position(w, v)
+            x, y, z = position(vf, vi, v)
             dx, dy, dz = x - ox, y - oy, z - oz
             # a plain square root (within 3 ulp of the exact norm) first rules out the common case,
             # no new least clearance and no collision, without the exact norm's cost
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
-            if lower >= w.minc[v, i] and lower >= 0.0:
+            if lower >= minc[v, i] and lower >= 0.0:
                 continue
             c = norm3(dx, dy, dz) - r
-            if c < w.minc[v, i]:
-                w.minc[v, i] = c
+            if c < minc[v, i]:
+                minc[v, i] = c
             if c < 0.0 and hit < 0:
                 hit = i * n + v
     return hit
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
     """A UAV has landed when it is within the landing tolerances of its UGV; the run ends when all
     have."""
-    z_land, z_tol = w.g[Globals.landing_altitude_m], w.g[Globals.landing_altitude_tolerance_m]
-    xy_tol = w.g[Globals.landing_position_tolerance_m]
+    g, vf, pi, pf = w.g, w.vf, w.pi, w.pf
+    z_land, z_tol = g[Globals.landing_altitude_m], g[Globals.landing_altitude_tolerance_m]
+    xy_tol = g[Globals.landing_position_tolerance_m]
     remaining = 0
-    for p in range(w.pi.shape[0]):
-        if w.pi[p, PairInts.landed] != 0:
+    for p in range(pi.shape[0]):
+        if pi[p, PairInts.landed] != 0:
             continue
-        a, g = w.vf[w.pi[p, PairInts.uav]], w.vf[w.pi[p, PairInts.ugv]]
-        if abs(a[4] - z_land) < z_tol and hypot2(a[0] - g[0], a[2] - g[1]) < xy_tol:  # cheap test first
-            w.pi[p, PairInts.landed] = 1
-            w.pf[p, PairFloats.landing_time_s] = t
+        a, u = pi[p, PairInts.uav], pi[p, PairInts.ugv]
+        if abs(vf[a, 4] - z_land) < z_tol and hypot2(vf[a, 0] - vf[u, 0], vf[a, 2] - vf[u, 1]) < xy_tol:
+            pi[p, PairInts.landed] = 1  # (the cheap test first)
+            pf[p, PairFloats.landing_time_s] = t
         else:
             remaining += 1
     if remaining == 0:

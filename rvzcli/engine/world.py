@@ -54,7 +54,7 @@ World = namedtuple("World", [
     "ci", "heard", "targets", "known", "cparams", "memory", "out",
     "listen_start", "listen_ctrl", "listen_slot",
     "pi", "pf", "g", "gi", "plane", "text",
-    "tbuf", "rows", "pkt", "values",
+    "tbuf", "rows", "pkt", "values", "live", "terms",
     "hb_h", "hb_t", "lpn_h", "lpn_t", "att_h", "att_t", "gpi_h", "gpi_t", "spt_h", "spt_t", "st_h", "st_t",
 ])
 """The engine's arrays (layouts in rvzcli.engine.layout). Per vehicle: vf / vi / vp (state and
@@ -62,7 +62,8 @@ bookkeeping, parameters), minc (least clearance per obstacle); per controller ro
 heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, memory, out; who hears
 whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
-pkt and values; the wire layouts of the six messages (header, table)."""
+pkt and values (a packet and its values), live and terms (per vehicle, for advance); the wire layouts
+of the six messages (header, table). The compiled tick allocates nothing: every array is here."""
 
 
 class EngineError(RvzError):
@@ -122,7 +123,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         ci, heard, targets, np.full((n_ctrl, MAX_SLOTS, len(Known)), math.nan), cparams, memory,
         np.zeros((n_ctrl, MAX_SLOTS, 6)), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
         tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
-        np.zeros(msg.MAX_VALUES),
+        np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)),
         *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
                       msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),
     )
@@ -262,4 +263,4 @@ def sample_world() -> World:
     i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
     u1 = np.zeros(0, np.uint8)
     return World(f2, i2, f2, f2, f2, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
-                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, *([i1, i2] * 6))
+                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, *([i1, i2] * 6))

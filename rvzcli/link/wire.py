@@ -1,64 +1,250 @@
-"""STUB (the lead's placeholder until the wire helper's codec lands): table-driven MAVLink 2 codec
-derived from pymavlink's message classes. Same API as the real one."""
+"""One table-driven MAVLink 2 codec, compiled with numba, for every message of pymavlink's common dialect.
+
+Derived from pymavlink at import (`pymavlink.dialects.v20.common`), nothing copied by hand: each
+message's id (`C.id`), CRC_EXTRA (`C.crc_extra`), full payload length (`C.unpacker.size`), its fields
+in wire order (`C.ordered_fieldnames`, `C.array_lengths`), their types (`C.fieldtypes`, given in
+argument order) and the argument order of `*_encode` (`C.fieldnames`). `layout()` checks what it
+derives against pymavlink's own struct format (`C.unpacker.format`: the same type letters, array
+counts and order) and its size, and refuses a message whose layout it cannot reproduce.
+
+A layout is two int64 arrays that compiled code takes: `header` = [msgid, crc_extra, payload_length,
+n_values] and `table`, one row per field in wire order: [value_index, wire_offset (bytes from the
+payload's start), type_code, count (1 for a scalar)]. A message's values are one float64 array in
+pymavlink's ARGUMENT order, `count` consecutive entries for an array field: LOCAL_POSITION_NED is
+[time_boot_ms, x, y, z, vx, vy, vz]. Char arrays hold byte codes 0..255 (a 50-char STATUSTEXT text
+is 50 values). 64-bit integers travel through float64, so they are exact up to 2**53 (beyond that,
+any integral float64 below the type's limit is encoded exactly, and decoding rounds to nearest).
+
+`encode` gives the bytes pymavlink's `message.pack(mav)` gives (MAVLink 2, flags 0, no signature,
+trailing zero payload bytes dropped keeping one, CRC-16/MCRF4XX over header and payload then
+CRC_EXTRA, the sender's sequence number), or REFUSED (-1) where pymavlink raises: a finite value
+that overflows float32, an integer field given a non-finite, non-integral or out-of-range value,
+or a sysid, compid or seq outside 0..255. `decode` checks magic, incompat flags, length, message
+id, payload length and CRC (not the signature: rvzcli.link.signing does that) and widens each field
+to float64 exactly, a truncated payload zero-extended as pymavlink does.
+
+The float bit casts use LLVM bitcasts (numba intrinsics) when compiled and `struct` when numba's
+JIT is disabled (NUMBA_DISABLE_JIT=1), chosen once at import; both give the same bytes.
+"""
 
 from __future__ import annotations
 
 import functools
 import math
+import struct
 from dataclasses import dataclass
+from enum import IntEnum
 
+import numba
 import numpy as np
+from llvmlite import ir
 from numba import njit
+from numba import types as nt
+from numba.extending import intrinsic
 from pymavlink.dialects.v20 import common as mavlink2
 
-TYPES = ("uint8_t", "int8_t", "uint16_t", "int16_t", "uint32_t", "int32_t", "uint64_t", "int64_t", "float",
-         "double", "char")
-SIZES = (1, 1, 2, 2, 4, 4, 8, 8, 4, 8, 1)
-U8, I8, U16, I16, U32, I32, U64, I64, F32, F64, CHAR = range(11)
+from rvzcli.core.errors import RvzError
 
+
+class WireType(IntEnum):
+    """A field's type code (the table's third column); the name is pymavlink's C type upper-cased
+    without `_t`."""
+
+    UINT8 = 0
+    INT8 = 1
+    UINT16 = 2
+    INT16 = 3
+    UINT32 = 4
+    INT32 = 5
+    UINT64 = 6
+    INT64 = 7
+    FLOAT = 8
+    DOUBLE = 9
+    CHAR = 10
+
+
+STRUCT_CODES = "BbHhIiQqfdc"  # struct's letter for each WireType, indexed by the code
+STRUCT_SIZES = tuple(struct.calcsize("<" + code) for code in STRUCT_CODES)  # bytes (Python side only)
+
+UINT8, INT8, UINT16, INT16 = int(WireType.UINT8), int(WireType.INT8), int(WireType.UINT16), int(WireType.INT16)
+UINT32, INT32, UINT64, INT64 = int(WireType.UINT32), int(WireType.INT32), int(WireType.UINT64), int(WireType.INT64)
+FLOAT, DOUBLE, CHAR = int(WireType.FLOAT), int(WireType.DOUBLE), int(WireType.CHAR)
+
+# header columns, table columns
+H_MSGID, H_CRC_EXTRA, H_PAYLOAD_LENGTH, H_N_VALUES = 0, 1, 2, 3
+T_VALUE_INDEX, T_WIRE_OFFSET, T_TYPE, T_COUNT = 0, 1, 2, 3
+
+MAGIC_V2, MAGIC_V1 = mavlink2.PROTOCOL_MARKER_V2, mavlink2.PROTOCOL_MARKER_V1  # 0xFD, 0xFE
+HEADER_LEN, HEADER_LEN_V1, CRC_LEN = 10, 6, 2
+SIGNATURE_LEN = mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN  # 13
+IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED  # 0x01
+MAX_PAYLOAD_LEN = 255
+MAX_PACKET_LEN = HEADER_LEN + MAX_PAYLOAD_LEN + CRC_LEN + SIGNATURE_LEN  # 280: `out` must hold this
+
+# encode's refusal; decode's results (0 and 1 are valid packets)
+REFUSED = -1
+UNSIGNED, SIGNED = 0, 1
+TOO_SHORT = -1  # fewer bytes than a header and a checksum
+NOT_MAVLINK2 = -2  # first byte is not 0xFD
+UNKNOWN_FLAGS = -3  # an incompat flag other than "signed"
+LENGTH_MISMATCH = -4  # n is not header + payload length (byte 1) + checksum (+ signature)
+WRONG_MESSAGE = -5  # another message id than the layout's
+PAYLOAD_TOO_LONG = -6  # payload longer than the message (pymavlink would cut it and accept)
+BAD_CRC = -7
+DECODE_REASONS = {TOO_SHORT: "too short", NOT_MAVLINK2: "not MAVLink 2", UNKNOWN_FLAGS: "unknown incompat flags",
+                  LENGTH_MISMATCH: "length mismatch", WRONG_MESSAGE: "wrong message id",
+                  PAYLOAD_TOO_LONG: "payload longer than the message", BAD_CRC: "bad CRC"}
+
+# float32's overflow threshold: CPython's struct raises when (float)x is inf but x is finite, that is
+# when |x| >= FLT_MAX + half an ulp (2**128 - 2**103; the tie rounds to even, up to inf)
+FLOAT32_OVERFLOW = float(2**128 - 2**103)
+TWO_32 = 4294967296.0
+
+
+class WireLayoutError(RvzError):
+    pass
+
+
+# ============================================================================ layouts (Python side)
 
 @dataclass(frozen=True)
 class MessageLayout:
+    """Where each field of one MAVLink message sits, for `encode` and `decode`."""
+
     name: str
     msgid: int
     crc_extra: int
-    payload_length: int
+    payload_length: int  # bytes, untruncated
     n_values: int
-    header: np.ndarray
-    table: np.ndarray
-    names: tuple[str, ...]
-    starts: tuple[int, ...]
+    header: np.ndarray  # int64 [msgid, crc_extra, payload_length, n_values]
+    table: np.ndarray  # int64 (n_fields, 4): [value_index, wire_offset, type_code, count], wire order
+    field_names: tuple[str, ...]  # argument order (pymavlink's fieldnames)
+    first_values: tuple[int, ...]  # each field's first value index, in the same order
 
     def index(self, name: str) -> int:
-        return self.starts[self.names.index(name)]
+        """The first value index of field `name` (array fields take `count` values from there)."""
+        try:
+            return self.first_values[self.field_names.index(name)]
+        except ValueError:
+            raise WireLayoutError(f"{self.name} has no field {name!r}") from None
+
+
+def _wire_type(c_type: str) -> WireType:
+    return WireType[c_type.removesuffix("_t").upper()]
+
+
+def _struct_item(code: WireType, count: int, array_length: int) -> str:
+    """pymavlink's struct format for one field: '4f', '20B', '50s', 'f'."""
+    if code == WireType.CHAR:
+        return f"{array_length}s" if array_length else "c"
+    return f"{array_length}{STRUCT_CODES[code]}" if array_length else STRUCT_CODES[code]
 
 
 @functools.cache
-def layout(cls: type) -> MessageLayout:
-    names, types, lengths = cls.fieldnames, cls.fieldtypes, cls.array_lengths
-    starts, k = [], 0
-    for n in lengths:
-        starts.append(k)
-        k += max(1, n)
-    wire_offsets, off = {}, 0
-    for wname in cls.ordered_fieldnames:
-        i = names.index(wname)
-        wire_offsets[wname] = off
-        off += SIZES[TYPES.index(types[i])] * max(1, lengths[i])
-    rows = []
-    for wname in cls.ordered_fieldnames:
-        i = names.index(wname)
-        rows.append((starts[i], wire_offsets[wname], TYPES.index(types[i]), max(1, lengths[i])))
-    header = np.array([cls.id, cls.crc_extra, off, k], np.int64)
-    return MessageLayout(cls.msgname if hasattr(cls, "msgname") else cls.name, cls.id, cls.crc_extra, off, k,
-                         header, np.array(rows, np.int64).reshape(len(rows), 4), tuple(names), tuple(starts))
+def layout(message_class: type[mavlink2.MAVLink_message]) -> MessageLayout:
+    """The layout of a pymavlink message class, derived from its class attributes and checked
+    against its struct format and size (WireLayoutError when they disagree)."""
+    names, wire_names = list(message_class.fieldnames), list(message_class.ordered_fieldnames)
+    if sorted(names) != sorted(wire_names) or len(message_class.array_lengths) != len(wire_names):
+        raise WireLayoutError(f"{message_class.msgname}: fieldnames and ordered_fieldnames differ")
+    types = {name: _wire_type(c_type) for name, c_type in zip(names, message_class.fieldtypes, strict=True)}
+    lengths = dict(zip(wire_names, message_class.array_lengths, strict=True))
+    counts = {name: max(1, lengths[name]) for name in names}
+    first_value = dict(zip(names, np.cumsum([0] + [counts[n] for n in names])[:-1].tolist(), strict=True))
+    rows, offset, items = [], 0, []
+    for name in wire_names:
+        rows.append([first_value[name], offset, int(types[name]), counts[name]])
+        offset += STRUCT_SIZES[types[name]] * counts[name]
+        items.append(_struct_item(types[name], counts[name], lengths[name]))
+    if "<" + "".join(items) != message_class.unpacker.format or offset != message_class.unpacker.size:
+        raise WireLayoutError(f"{message_class.msgname}: derived layout {''.join(items)!r} ({offset} bytes) is not "
+                              f"pymavlink's {message_class.unpacker.format!r} ({message_class.unpacker.size} bytes)")
+    n_values = sum(counts.values())
+    header = np.array([message_class.id, message_class.crc_extra, offset, n_values], np.int64)
+    return MessageLayout(name=message_class.msgname, msgid=int(message_class.id),
+                         crc_extra=int(message_class.crc_extra), payload_length=offset,
+                         n_values=n_values, header=header,
+                         table=np.array(rows, np.int64).reshape(-1, 4), field_names=tuple(names),
+                         first_values=tuple(first_value[name] for name in names))
+
+
+_CLASS_BY_NAME = {cls.msgname: cls for cls in mavlink2.mavlink_map.values()}
 
 
 def layout_by_name(name: str) -> MessageLayout:
-    return layout(mavlink2.mavlink_map[getattr(mavlink2, f"MAVLINK_MSG_ID_{name}")])
+    """The layout of the common dialect's message `name` (e.g. "LOCAL_POSITION_NED")."""
+    try:
+        return layout(_CLASS_BY_NAME[name])
+    except KeyError:
+        raise WireLayoutError(f"no MAVLink message {name!r} in pymavlink's common dialect") from None
+
+
+# ============================================================================ float bits (two paths)
+
+@intrinsic
+def _float32_bits_llvm(typingctx, x):
+    """float64 -> float32 (round to nearest even, as a C cast) -> its 32 bits, zero-extended."""
+    def codegen(context, builder, signature, args):
+        single = builder.fptrunc(args[0], ir.FloatType())
+        return builder.zext(builder.bitcast(single, ir.IntType(32)), ir.IntType(64))
+    return nt.int64(nt.float64), codegen
+
+
+@intrinsic
+def _float32_from_bits_llvm(typingctx, bits):
+    """The float32 whose bits are the low 32 of `bits`, widened exactly to float64."""
+    def codegen(context, builder, signature, args):
+        single = builder.bitcast(builder.trunc(args[0], ir.IntType(32)), ir.FloatType())
+        return builder.fpext(single, ir.DoubleType())
+    return nt.float64(nt.int64), codegen
+
+
+@intrinsic
+def _float64_bits_llvm(typingctx, x):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return nt.int64(nt.float64), codegen
+
+
+@intrinsic
+def _float64_from_bits_llvm(typingctx, bits):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return nt.float64(nt.int64), codegen
+
+
+def _float32_bits_struct(x: float) -> int:
+    return struct.unpack("<I", struct.pack("<f", x))[0]
+
+
+def _float32_from_bits_struct(bits: int) -> float:
+    return struct.unpack("<f", struct.pack("<I", bits & 0xFFFFFFFF))[0]
+
+
+def _float64_bits_struct(x: float) -> int:
+    return struct.unpack("<Q", struct.pack("<d", x))[0]
+
+
+def _float64_from_bits_struct(bits: int) -> float:
+    return struct.unpack("<d", struct.pack("<Q", bits & 0xFFFFFFFFFFFFFFFF))[0]
+
+
+if numba.config.DISABLE_JIT:
+    float32_bits, float32_from_bits = _float32_bits_struct, _float32_from_bits_struct
+    float64_bits, float64_from_bits = _float64_bits_struct, _float64_from_bits_struct
+else:
+    float32_bits, float32_from_bits = _float32_bits_llvm, _float32_from_bits_llvm
+    float64_bits, float64_from_bits = _float64_bits_llvm, _float64_from_bits_llvm
+
+
+# ============================================================================ compiled codec
+
+U8, F8, I8, I8_2 = nt.uint8[::1], nt.float64[::1], nt.int64[::1], nt.int64[:, ::1]
+i8, f8, b1, void = nt.int64, nt.float64, nt.boolean, nt.void
 
 
 def _crc_table() -> np.ndarray:
+    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) one byte at a time, as a table."""
     table = np.zeros(256, np.int64)
     for byte in range(256):
         crc = byte
@@ -69,133 +255,189 @@ def _crc_table() -> np.ndarray:
 
 
 CRC_TABLE = _crc_table()
-LIMITS = np.array([[0, 255], [-128, 127], [0, 65535], [-32768, 32767], [0, 4294967295], [-2147483648, 2147483647],
-                   [0, 2 ** 53], [-(2 ** 53), 2 ** 53], [0, 0], [0, 0], [0, 255]], np.float64)
 
 
-@njit(cache=True)
-def _crc(pkt, end, crc_extra):  # type: ignore[no-untyped-def]
+@njit(i8(U8, i8, i8), cache=True)
+def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
+    """MAVLink's checksum of pkt[1:end] (the header after the magic byte, then the payload), then CRC_EXTRA."""
     crc = 0xFFFF
     for i in range(1, end):
         crc = (crc >> 8) ^ CRC_TABLE[(crc ^ int(pkt[i])) & 0xFF]
     return (crc >> 8) ^ CRC_TABLE[(crc ^ crc_extra) & 0xFF]
 
 
-@njit(cache=True)
-def encode(header, table, values, sysid, compid, seq, out):  # type: ignore[no-untyped-def]
-    plen_full = header[2]
-    for i in range(plen_full):
-        out[10 + i] = 0
-    f = np.empty(1, np.float32)
-    fb = f.view(np.uint32)
-    d = np.empty(1, np.float64)
-    db = d.view(np.int64)
-    for r in range(table.shape[0]):
-        vi, off, code, count = table[r, 0], table[r, 1], table[r, 2], table[r, 3]
-        size = 1
-        if code == 2 or code == 3:
-            size = 2
-        elif code == 4 or code == 5 or code == 8:
-            size = 4
-        elif code == 6 or code == 7 or code == 9:
-            size = 8
+# The per-value helpers take and return scalars only, and compiled code indexes no global tuple or
+# array with a run-time index: either made numba keep an atomic reference count increment and
+# decrement of every array argument per call (NRT), which cost more than the encoding itself.
+
+@njit(i8(i8), cache=True)
+def type_size(code: int) -> int:
+    """Bytes of a WireType. The integer codes come in size order, unsigned then signed, so that
+    code >> 1 is log2 of the size and code & 1 the sign (checked against struct at import)."""
+    if code == FLOAT:
+        return 4
+    if code == DOUBLE:
+        return 8
+    if code == CHAR:
+        return 1
+    return 1 << (code >> 1)
+
+
+if [type_size(code) for code in WireType] != list(STRUCT_SIZES) or STRUCT_CODES[:8] != "BbHhIiQq":
+    raise WireLayoutError("wire.WireType's integer codes are no longer in size order, unsigned then signed")
+
+
+@njit(nt.Tuple((b1, i8))(i8, f8), cache=True)
+def wire_bits(code: int, x: float) -> tuple[bool, int]:
+    """(True, the little-endian bits struct.pack writes for x as type `code`) or (False, 0) where
+    struct raises: a finite x that overflows float32, an integer type given a non-finite,
+    non-integral or out-of-range x. 64-bit results may wrap to negative int64 (same bytes)."""
+    if code == FLOAT:
+        if abs(x) >= FLOAT32_OVERFLOW and not math.isinf(x):
+            return False, 0
+        return True, float32_bits(x)
+    if code == DOUBLE:
+        return True, float64_bits(x)
+    signed = code & 1 if code != CHAR else 0
+    limit = math.ldexp(1.0, 8 * type_size(code) - signed)  # 2**bits, or 2**(bits - 1) when signed
+    if not (x >= (-limit if signed else 0.0) and x < limit) or x != np.floor(x):  # NaN fails both
+        return False, 0
+    if code == UINT64 or code == INT64:  # two exact 32-bit halves: no float-to-int64 overflow
+        high = np.floor(x / TWO_32)
+        return True, int(x - high * TWO_32) | (int(high) & 0xFFFFFFFF) << 32
+    return True, int(x)
+
+
+@njit(f8(i8, i8), cache=True)
+def wire_value(code: int, bits: int) -> float:
+    """The float64 of the little-endian `bits` (zero-extended bytes) of a field of type `code`:
+    exact, but for 64-bit integers beyond 2**53, rounded to nearest."""
+    if code == FLOAT:
+        return float32_from_bits(bits & 0xFFFFFFFF)
+    if code == DOUBLE:
+        return float64_from_bits(bits)
+    if code == UINT64 or code == INT64:
+        low, high = bits & 0xFFFFFFFF, (bits >> 32) & 0xFFFFFFFF
+        if code == INT64 and high >= 2**31:
+            high -= 2**32
+        return high * TWO_32 + low  # an exact product, one rounding
+    if code != CHAR and code & 1:
+        sign_bit = 1 << (8 * type_size(code) - 1)
+        if bits >= sign_bit:
+            bits -= 2 * sign_bit
+    return float(bits)
+
+
+@njit(i8(I8, I8_2, F8, i8, i8, i8, U8), cache=True)
+def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int, compid: int, seq: int,
+           out: np.ndarray) -> int:
+    """The MAVLink 2 packet of `values` (layout order, see the module docstring) into out[:length];
+    returns the length, or REFUSED (-1) where pymavlink's pack raises (then out holds garbage).
+    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3]; ValueError otherwise."""
+    if out.shape[0] < MAX_PACKET_LEN or values.shape[0] < header[H_N_VALUES]:
+        raise ValueError("wire.encode: out needs 280 bytes and values one entry per field value")
+    if not (0 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= seq <= 255):
+        return REFUSED
+    for row in range(table.shape[0]):
+        first, at, code, count = table[row, 0], HEADER_LEN + table[row, 1], table[row, 2], table[row, 3]
+        size = type_size(code)
         for j in range(count):
-            v = values[vi + j]
-            o = 10 + off + j * size
-            if code == 8:
-                f[0] = v
-                if math.isinf(f[0]) and not math.isinf(v):
-                    return -1
-                bits = int(fb[0])
-            elif code == 9:
-                d[0] = v
-                bits = int(db[0])
-            else:
-                if not math.isfinite(v) or v != math.floor(v) or v < LIMITS[code, 0] or v > LIMITS[code, 1]:
-                    return -1
-                bits = int(v)
-                if bits < 0:
-                    bits += 1 << (8 * size)
-            for b in range(size):
-                out[o + b] = (bits >> (8 * b)) & 0xFF
-    plen = plen_full
-    while plen > 1 and out[10 + plen - 1] == 0:
+            ok, bits = wire_bits(code, values[first + j])
+            if not ok:
+                return REFUSED
+            for k in range(size):
+                out[at + k] = (bits >> (8 * k)) & 0xFF
+            at += size
+    plen = header[H_PAYLOAD_LENGTH]  # pymavlink's _pack: drop trailing zero bytes, keep one
+    while plen > 1 and out[HEADER_LEN + plen - 1] == 0:
         plen -= 1
-    msgid = header[0]
-    out[0] = 0xFD
-    out[1] = plen
-    out[2] = 0
-    out[3] = 0
-    out[4] = seq
-    out[5] = sysid
-    out[6] = compid
-    out[7] = msgid & 0xFF
-    out[8] = (msgid >> 8) & 0xFF
-    out[9] = (msgid >> 16) & 0xFF
-    end = 10 + plen
-    crc = _crc(out, end, header[1])
-    out[end] = crc & 0xFF
-    out[end + 1] = crc >> 8
-    return end + 2
+    msgid = header[H_MSGID]
+    out[0], out[1], out[2], out[3], out[4], out[5], out[6] = MAGIC_V2, plen, 0, 0, seq, sysid, compid
+    out[7], out[8], out[9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
+    end = HEADER_LEN + plen
+    crc = packet_crc(out, end, header[H_CRC_EXTRA])
+    out[end], out[end + 1] = crc & 0xFF, crc >> 8
+    return end + CRC_LEN
 
 
-@njit(cache=True)
-def decode(header, table, pkt, n, values):  # type: ignore[no-untyped-def]
-    if n < 13 or pkt[0] != 0xFD:
-        return -1
+@njit(i8(I8, U8, i8), cache=True)
+def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
+    """UNSIGNED, SIGNED or the negative reason pkt[:n] is not a packet of header's message."""
+    if n < 1:
+        return TOO_SHORT
+    if pkt[0] != MAGIC_V2:
+        return NOT_MAVLINK2
+    if n < HEADER_LEN + CRC_LEN:
+        return TOO_SHORT
     flags = int(pkt[2])
-    if flags & ~1:
-        return -2
+    if flags & ~IFLAG_SIGNED:
+        return UNKNOWN_FLAGS
+    signed = flags & IFLAG_SIGNED
     plen = int(pkt[1])
-    expect = 10 + plen + 2 + (13 if flags & 1 else 0)
-    if n != expect:
-        return -3
-    msgid = int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16
-    if msgid != header[0]:
-        return -4
-    if plen > header[2]:
-        return -5
-    crc = _crc(pkt, 10 + plen, header[1])
-    if (int(pkt[10 + plen]) | int(pkt[11 + plen]) << 8) != crc:
-        return -6
-    buf = np.zeros(header[2], np.uint8)
-    for i in range(plen):
-        buf[i] = pkt[10 + i]
-    f = np.empty(1, np.float32)
-    fb = f.view(np.uint32)
-    d = np.empty(1, np.float64)
-    db = d.view(np.int64)
-    for r in range(table.shape[0]):
-        vi, off, code, count = table[r, 0], table[r, 1], table[r, 2], table[r, 3]
-        size = 1
-        if code == 2 or code == 3:
-            size = 2
-        elif code == 4 or code == 5 or code == 8:
-            size = 4
-        elif code == 6 or code == 7 or code == 9:
-            size = 8
+    if n != HEADER_LEN + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0):
+        return LENGTH_MISMATCH
+    if (int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16) != header[H_MSGID]:
+        return WRONG_MESSAGE
+    if plen > header[H_PAYLOAD_LENGTH]:
+        return PAYLOAD_TOO_LONG
+    end = HEADER_LEN + plen
+    if (int(pkt[end]) | int(pkt[end + 1]) << 8) != packet_crc(pkt, end, header[H_CRC_EXTRA]):
+        return BAD_CRC
+    return SIGNED if signed else UNSIGNED
+
+
+@njit(i8(I8, I8_2, U8, i8, F8), cache=True)
+def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, values: np.ndarray) -> int:
+    """Check pkt[:n] as a packet of header's message and, when valid, fill `values` (layout order).
+    Returns UNSIGNED (0), SIGNED (1: flag 0x01 and a 13-byte signature, not verified here) or a
+    negative reason (DECODE_REASONS); `values` is left alone then. ValueError when n > len(pkt) or
+    `values` is shorter than header[3]."""
+    if n > pkt.shape[0] or values.shape[0] < header[H_N_VALUES]:
+        raise ValueError("wire.decode: n beyond the buffer, or values shorter than the message")
+    status = check_packet(header, pkt, n)
+    if status < 0:
+        return status
+    end = HEADER_LEN + int(pkt[1])  # bytes past the (truncated) payload read as zeros
+    for row in range(table.shape[0]):
+        first, at, code, count = table[row, 0], HEADER_LEN + table[row, 1], table[row, 2], table[row, 3]
+        size = type_size(code)
         for j in range(count):
-            o = off + j * size
             bits = 0
-            for b in range(size):
-                bits |= int(buf[o + b]) << (8 * b)
-            if code == 8:
-                fb[0] = bits
-                values[vi + j] = float(f[0])
-            elif code == 9:
-                db[0] = bits
-                values[vi + j] = d[0]
+            if at + size <= end:
+                for k in range(size):
+                    bits |= int(pkt[at + k]) << (8 * k)
             else:
-                if (code == 1 or code == 3 or code == 5 or code == 7) and bits >= (1 << (8 * size - 1)):
-                    bits -= 1 << (8 * size)
-                values[vi + j] = float(bits)
-    return 1 if flags & 1 else 0
+                for k in range(max(0, end - at)):
+                    bits |= int(pkt[at + k]) << (8 * k)
+            values[first + j] = wire_value(code, bits)
+            at += size
+    return status
 
 
-@njit(cache=True)
-def message_id(pkt, n):  # type: ignore[no-untyped-def]
-    if n >= 10 and pkt[0] == 0xFD:
+@njit(i8(U8, i8), cache=True)
+def message_id(pkt: np.ndarray, n: int) -> int:
+    """The message id in the header of pkt[:n] (MAVLink 2 or 1), -1 if it starts with neither header."""
+    if n >= HEADER_LEN and pkt[0] == MAGIC_V2:
         return int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16
-    if n >= 6 and pkt[0] == 0xFE:
+    if n >= HEADER_LEN_V1 and pkt[0] == MAGIC_V1:
         return int(pkt[5])
+    return -1
+
+
+@njit(i8(U8, i8, i8), cache=True)
+def packet_length(pkt: np.ndarray, start: int, n: int) -> int:
+    """Bytes of the packet starting at pkt[start] (header, payload, checksum, a MAVLink 2 signature
+    when flagged), read from its header: for splitting a stream pkt[:n]. 0 when pkt[start:n] is too
+    short to tell, -1 when pkt[start] is no MAVLink start byte."""
+    if start >= n:
+        return 0
+    if pkt[start] == MAGIC_V2:
+        if n - start < 3:
+            return 0
+        signed = int(pkt[start + 2]) & IFLAG_SIGNED
+        return HEADER_LEN + int(pkt[start + 1]) + CRC_LEN + (SIGNATURE_LEN if signed else 0)
+    if pkt[start] == MAGIC_V1:
+        if n - start < 2:
+            return 0
+        return HEADER_LEN_V1 + int(pkt[start + 1]) + CRC_LEN
     return -1
