@@ -47,7 +47,12 @@ def user_errors() -> Iterator[None]:
     except RvzError as exc:
         raise fail(str(exc)) from None
     except KeyboardInterrupt:
-        raise fail("interrupted; the run directory is marked INCOMPLETE", EXIT_INTERRUPTED) from None
+        raise fail("interrupted; what was written is marked INCOMPLETE", EXIT_INTERRUPTED) from None
+
+
+def warn_line(message: str) -> None:
+    """One warning line on stderr (markup in `message` is shown as written)."""
+    err_console.print(f"[yellow]warning:[/] {escape(message)}", soft_wrap=True)
 
 
 def progress_bar(quiet: bool) -> Progress:

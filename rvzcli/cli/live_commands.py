@@ -7,9 +7,18 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
-from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
+from rvzcli.cli.common import (
+    ForceOption,
+    QuietOption,
+    console,
+    err_console,
+    progress_bar,
+    user_errors,
+    warn_line,
+)
 from rvzcli.cli.run_commands import resolve_experiment
 from rvzcli.config.experiment import Experiment
 from rvzcli.core.errors import RvzError
@@ -18,7 +27,7 @@ from rvzcli.link.signing import load_signing_key
 from rvzcli.live.transport import LiveOptions, LiveTransport, Pacing
 from rvzcli.live.udp import Direction, UdpPort, parse_link_address
 from rvzcli.reporting.tables import run_summary
-from rvzcli.studies.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
+from rvzcli.studies.runs import default_directory, execute_run, output_directory
 
 DEFAULT_SERVE_LINK = "udpin:127.0.0.1:14555"
 
@@ -50,38 +59,25 @@ def run_over_link(
     exp: Experiment, choice: ControllerChoice | ExternalController, link: str, options: LiveOptions,
     out: Path | None, force: bool, quiet: bool,
 ) -> tuple[RunResult, LiveTransport, Path]:
-    """Open the UDP link, wait for a peer if listening, then run into a claimed run directory."""
+    """Open the UDP link, wait for a peer if listening, then run. An existing run at `out` (with
+    `force`) is replaced only once this run has finished: a link that cannot open or a peer that
+    never comes leaves it as it was."""
     address = parse_link_address(link)
-    run_dir = claim_directory(
-        out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{choice.value}"), force)
-    try:
-        port = UdpPort(address)
-    except RvzError:
-        _remove_if_empty(run_dir)
-        raise
-    with port:
+    target = out if out is not None else default_directory("", exp.name, f"-{choice.value}")
+    with output_directory(target, force, "run", warn_line) as run_dir, UdpPort(address) as port:
         external = choice is ExternalController.EXTERNAL
         transport = LiveTransport(exp, port, options, external)
         who = "the external controller" if external else "a ground station"
-        try:
-            transport.wait_for_peer(lambda: err_console.print(
-                f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."))
-        except RvzError:
-            _remove_if_empty(run_dir)
-            raise
+        transport.wait_for_peer(lambda: err_console.print(
+            f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."))
         if address.direction is Direction.OUT:
             err_console.print(f"sending to {address} ({options.describe()})")
         with progress_bar(quiet) as bar:
-            task = bar.add_task(f"{exp.name} / {choice.value} over {address}", total=exp.sim.duration_s,
+            task = bar.add_task(escape(f"{exp.name} / {choice.value} over {address}"), total=exp.sim.duration_s,
                                 sim_time="")
             result = execute_run(exp, choice, run_dir, lambda t, _total: bar.update(
                 task, completed=t, sim_time=f"t = {t:6.1f} s"), transport)
-    return result, transport, run_dir
-
-
-def _remove_if_empty(run_dir: Path) -> None:
-    if run_dir.is_dir() and not any(run_dir.iterdir()):
-        run_dir.rmdir()
+    return result, transport, target
 
 
 def live_summary(result: RunResult, transport: LiveTransport, run_dir: Path) -> Table:

@@ -10,7 +10,15 @@ import typer
 from rich.markup import escape
 
 from rvzcli.analysis.stability import run_warning
-from rvzcli.cli.common import ForceOption, QuietOption, console, err_console, progress_bar, user_errors
+from rvzcli.cli.common import (
+    ForceOption,
+    QuietOption,
+    console,
+    err_console,
+    progress_bar,
+    user_errors,
+    warn_line,
+)
 from rvzcli.config.experiment import Experiment, load_experiment
 from rvzcli.config.scenarios import scenario_path
 from rvzcli.core.errors import RvzError
@@ -18,7 +26,7 @@ from rvzcli.engine.loop import ControllerChoice
 from rvzcli.reporting.plot import write_comparison_plots
 from rvzcli.reporting.tables import comparison_table, run_summary
 from rvzcli.studies.compare import run_comparison
-from rvzcli.studies.runs import DEFAULT_ROOT, claim_directory, execute_run, fresh_directory
+from rvzcli.studies.runs import DEFAULT_ROOT, default_directory, execute_run, fresh_directory, output_directory
 
 
 class ObstacleSet(StrEnum):
@@ -85,14 +93,12 @@ def simulate_command(
                                       60.0 if connect_timeout is None else connect_timeout, out, force, quiet)
         if speed is not None or connect_timeout is not None:
             raise RvzError("--speed and --connect-timeout need --link")
-        run_dir = claim_directory(
-            out if out is not None else fresh_directory(DEFAULT_ROOT, f"{exp.name}-{controller.value}"),
-            force)
-        with progress_bar(quiet) as bar:
-            task = bar.add_task(f"{exp.name} / {controller.value}", total=exp.sim.duration_s, sim_time="")
+        target = out if out is not None else default_directory("", exp.name, f"-{controller.value}")
+        with output_directory(target, force, "run", warn_line) as run_dir, progress_bar(quiet) as bar:
+            task = bar.add_task(escape(f"{exp.name} / {controller.value}"), total=exp.sim.duration_s, sim_time="")
             result = execute_run(exp, controller, run_dir, lambda t, _total: bar.update(
                 task, completed=t, sim_time=f"t = {t:6.1f} s"))
-    console.print(run_summary(result, run_dir))
+    console.print(run_summary(result, target))
 
 
 def compare_command(
@@ -111,19 +117,19 @@ def compare_command(
     """Run both controllers on the paper's scenarios; print Tables I and II beside rvz's numbers."""
     scenarios = (1, 2) if scenario is ScenarioChoice.ALL else (int(scenario.value),)
     with user_errors():
-        out_dir = claim_directory(out if out is not None else fresh_directory(DEFAULT_ROOT, "compare"),
-                                  force)
-        with progress_bar(quiet) as bar:
-            comparison = run_comparison(scenarios, out_dir, bar)
+        out_dir = out if out is not None else fresh_directory(DEFAULT_ROOT, "compare")
+        with output_directory(out_dir, force, "comparison", warn_line) as work_dir, progress_bar(quiet) as bar:
+            comparison = run_comparison(scenarios, work_dir, bar)
+            if plots:
+                figures = write_comparison_plots(comparison, work_dir)
     for s in scenarios:
         console.print(comparison_table(comparison.rows, s))
     for note in comparison.notes:
         console.print(f"- {note}", soft_wrap=False)
     if plots:
-        with user_errors():
-            figures = write_comparison_plots(comparison, out_dir)
-        console.print(f"{len(figures)} figures written to {out_dir}/plots and each run's plots/")
-    console.print(f"compare.csv and the runs written to {out_dir}")
+        console.print(f"{len(figures)} figures written to {escape(str(out_dir))}/plots and each run's plots/",
+                      soft_wrap=True)
+    console.print(f"compare.csv and the runs written to {escape(str(out_dir))}", soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

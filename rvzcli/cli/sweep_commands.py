@@ -21,11 +21,20 @@ from rich.progress import (
 )
 from rich.text import Text
 
-from rvzcli.cli.common import EXIT_INTERRUPTED, ForceOption, QuietOption, console, err_console, fail, user_errors
-from rvzcli.config.experiment import load_experiment
+from rvzcli.cli.common import (
+    EXIT_INTERRUPTED,
+    ForceOption,
+    QuietOption,
+    console,
+    err_console,
+    fail,
+    user_errors,
+    warn_line,
+)
+from rvzcli.config.experiment import load_experiment, read_experiment_text
 from rvzcli.config.scenarios import scenario_path
 from rvzcli.engine.loop import ControllerChoice
-from rvzcli.studies.runs import DEFAULT_ROOT, fresh_directory
+from rvzcli.studies.runs import default_directory, output_directory
 from rvzcli.studies.sweep import (
     Backend,
     Sweep,
@@ -45,6 +54,7 @@ from rvzcli.studies.tradeoff import (
     DEFAULT_CONSENSUS,
     DEFAULT_JOINT,
     ConsensusFamily,
+    ControllerTradeoff,
     EffortKind,
     JointFamily,
     analyse,
@@ -149,6 +159,8 @@ def sweep_command(
             sweep = Sweep.open(resume)
             if sweep.plan.keep_tlogs and cluster is not None:
                 raise SweepError("this sweep keeps tlogs, which is local only; resume it without --cluster")
+            status = run_with_progress(sweep, backend, quiet, "sweep")
+            directory = resume
         else:
             if experiment is None:
                 raise SweepError("give the base experiment file (or --resume DIR)")
@@ -158,12 +170,13 @@ def sweep_command(
             points = grid_points(specs) if sample is None else sample_points(specs, sample, seed)
             plan = build_plan(experiment, points, controller or [ControllerChoice.CONSENSUS], keep_tlogs,
                               shlex.join(["rvz", *sys.argv[1:]]))
-            directory = out if out is not None else fresh_directory(DEFAULT_ROOT, f"sweep-{experiment.stem}")
-            sweep = Sweep.start(plan, directory, force)
-        status = run_with_progress(sweep, backend, quiet, "sweep")
-        rows = read_table(status.table)
+            directory = out if out is not None else default_directory("sweep-", experiment.stem)
+            with output_directory(directory, force, "sweep", warn_line) as work:
+                sweep = Sweep.start(plan, work, claimed=True)
+                status = run_with_progress(sweep, backend, quiet, "sweep")
+        rows = read_table(directory / status.table.name)
     console.print(sweep_summary(rows, sweep.plan.parameter_keys))
-    console.print(f"{status.finished} runs; sweep.csv written to {escape(str(sweep.directory))}", soft_wrap=True)
+    console.print(f"{status.finished} runs; sweep.csv written to {escape(str(directory))}", soft_wrap=True)
 
 
 def _range_text(bounds: tuple[float, float]) -> str:
@@ -179,6 +192,19 @@ def _range(text: str, option: str, upper: float | None = None) -> tuple[float, f
         limit = f" and HI <= {upper:g}" if upper is not None else ""
         raise SweepError(f"{option}: need 0 < LO <= HI{limit}, got {text}")
     return low, high
+
+
+def _run_tradeoff(sweep: Sweep, backend: Backend, quiet: bool,
+                  effort: EffortKind) -> tuple[list[ControllerTradeoff], str, str, int]:
+    """Run a trade-off's missing runs, then write its table and figure into the sweep directory."""
+    status = run_with_progress(sweep, backend, quiet, "tradeoff")
+    analysis = analyse(read_table(status.table), effort)
+    figure, table_name = output_names(effort)
+    write_tradeoff_csv(analysis, effort, sweep.directory / table_name)
+    name = Path(sweep.plan.base_source).name
+    plot_tradeoff(analysis, effort, sweep.directory / figure,
+                  f"{name}: landing time against effort ({status.finished} runs)")
+    return analysis, figure, table_name, status.finished
 
 
 def tradeoff_command(
@@ -230,32 +256,28 @@ def tradeoff_command(
         backend = choose_backend(jobs, cluster)
         if resume is not None:
             _refuse_with_resume(EXPERIMENT=experiment, **{"--out": out, "--duration": duration})
-            sweep = Sweep.open(resume)
+            directory = resume
+            analysis, figure, table_name, count = _run_tradeoff(Sweep.open(resume), backend, quiet, effort)
         else:
             if consensus_count < 0 or joint_rho_points < 0 or joint_split_points < 0:
                 raise SweepError("the design counts must be >= 0")
             path = experiment if experiment is not None else scenario_path(1)
             exp = load_experiment(path)
             plan = tradeoff_plan(
-                exp, path.read_text(encoding="utf-8"), str(path),
+                exp, read_experiment_text(path), str(path),
                 ConsensusFamily(consensus_count, seed, _range(pair_speed, "--pair-speed"),
                                 _range(pair_damping, "--pair-damping", upper=1.0), _range(real_speed, "--real-speed")),
                 JointFamily(rho_points=joint_rho_points, split_points=joint_split_points),
                 duration, shlex.join(["rvz", *sys.argv[1:]]))
-            directory = out if out is not None else fresh_directory(DEFAULT_ROOT, f"tradeoff-{exp.name}")
-            sweep = Sweep.start(plan, directory, force)
-        status = run_with_progress(sweep, backend, quiet, "tradeoff")
-        analysis = analyse(read_table(status.table), effort)
-        figure, table_name = output_names(effort)
-        write_tradeoff_csv(analysis, effort, sweep.directory / table_name)
-        name = Path(sweep.plan.base_source).name
-        plot_tradeoff(analysis, effort, sweep.directory / figure,
-                      f"{name}: landing time against effort ({status.finished} runs)")
+            directory = out if out is not None else default_directory("tradeoff-", exp.name)
+            with output_directory(directory, force, "tradeoff", warn_line) as work:
+                analysis, figure, table_name, count = _run_tradeoff(
+                    Sweep.start(plan, work, claimed=True), backend, quiet, effort)
     for table in tradeoff_tables(analysis, effort):
         console.print(table)
     for line in tradeoff_findings(analysis):
         console.print(f"- {escape(line)}", soft_wrap=False)
-    console.print(f"{figure}, {table_name} and sweep.csv written to {escape(str(sweep.directory))}",
+    console.print(f"{count} runs; {figure}, {table_name} and sweep.csv written to {escape(str(directory))}",
                   soft_wrap=True)
 
 

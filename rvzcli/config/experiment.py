@@ -211,9 +211,12 @@ SECTIONS = ("experiment", "sim", "link", "uav", "ugv", "rendezvous", "obstacles"
 
 
 def read_experiment_text(path: Path) -> str:
-    """An experiment file's text; a missing or unreadable file is one ExperimentError line."""
+    """An experiment file's text (UTF-8, a byte-order mark allowed); a missing, unreadable or
+    non-regular file (a FIFO, a device) is one ExperimentError line."""
     try:
-        return path.read_text(encoding="utf-8")
+        if path.exists() and not path.is_file():
+            raise ExperimentError(f"{path}: not a regular file")
+        return path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ExperimentError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -309,6 +312,9 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
         landing_altitude_tolerance_m=s.positive("landing_altitude_tolerance_m"),
         landing_position_tolerance_m=s.positive("landing_position_tolerance_m"),
     )
+    if rendezvous.point_m[2] != 0.0:  # the UGV drives on z = 0 and the UAV lands on it: p_r is a ground point
+        raise s.error("point_m", f"z must be 0 (p_r is where the UGV meets the UAV on the ground), "
+                      f"got {rendezvous.point_m[2]:g}")
     s.finish()
 
     obstacles = []

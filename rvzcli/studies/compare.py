@@ -12,7 +12,7 @@ from rvzcli.config.experiment import Experiment, load_experiment
 from rvzcli.config.scenarios import scenario_path
 from rvzcli.engine.loop import ControllerChoice, RunResult
 from rvzcli.reporting.tables import ComparisonRow, comparison_notes, comparison_rows, write_comparison_csv
-from rvzcli.studies.runs import execute_run
+from rvzcli.studies.runs import execute_run, make_inner_directory
 
 CONTROLLERS = (ControllerChoice.JOINT, ControllerChoice.CONSENSUS)
 
@@ -35,7 +35,7 @@ def run_comparison(scenarios: Sequence[int], out_dir: Path, bar: Progress | None
     for s, exp in experiments.items():
         for controller in CONTROLLERS:
             run_dir = run_directory(out_dir, s, controller.value)
-            run_dir.mkdir()
+            make_inner_directory(run_dir)
             task = None
             if bar is not None:
                 task = bar.add_task(f"scenario {s} / {controller.value}", total=exp.sim.duration_s,

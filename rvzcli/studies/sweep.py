@@ -41,12 +41,13 @@ from rvzcli.config.experiment import Experiment, apply_overrides, load_raw, pars
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.loop import ControllerChoice, simulate
 from rvzcli.engine.metrics import RunMetrics, Termination
-from rvzcli.studies.runs import INCOMPLETE, _fmt, claim_directory, execute_run
+from rvzcli.studies.runs import INCOMPLETE, _fmt, claim_directory, execute_run, is_marked, make_inner_directory
 
 PLAN_FILE = "sweep.json"
 TABLE_FILE = "sweep.csv"
 RUNS_DIR = "runs"
 PLAN_VERSION = 1
+MAX_RUNS = 1_000_000  # a larger plan is refused before anything is built (ask for --sample)
 
 
 class SweepError(RvzError):
@@ -101,6 +102,9 @@ def parse_set(option: str) -> SetSpec:
         count = int(count_text)
         if count < 1:
             raise SweepError(f"--set {option}: the count n of lo:hi:n must be at least 1")
+        if count > MAX_RUNS:
+            raise SweepError(f"--set {option}: {count} values is more than a sweep may run ({MAX_RUNS:,}); "
+                             "use fewer, or lo:hi with --sample N")
         values: list[Any] = [float(v) for v in np.linspace(low, high, count)]
         if _INTEGER.match(low_text) and _INTEGER.match(high_text) and all(v.is_integer() for v in values):
             values = [int(v) for v in values]  # integer keys (ids, epochs) stay integers
@@ -139,8 +143,13 @@ def _parse_value(item: str) -> Any:
 
 
 def grid_points(specs: Sequence[SetSpec]) -> list[dict[str, Any]]:
-    """Every combination, the first --set varying slowest."""
+    """Every combination, the first --set varying slowest; more than MAX_RUNS is refused before any
+    is built."""
     _check_unique(specs)
+    size = math.prod(len(s.grid_values()) for s in specs)
+    if size > MAX_RUNS:
+        raise SweepError(f"the grid has {size:,} points, more than a sweep may run ({MAX_RUNS:,}); "
+                         "draw a random sample of it with --sample N")
     return [dict(zip((s.key for s in specs), combo, strict=True))
             for combo in itertools.product(*(s.grid_values() for s in specs))]
 
@@ -148,8 +157,8 @@ def grid_points(specs: Sequence[SetSpec]) -> list[dict[str, Any]]:
 def sample_points(specs: Sequence[SetSpec], count: int, seed: int) -> list[dict[str, Any]]:
     """`count` points drawn independently: uniform on lo:hi, uniform among the values otherwise."""
     _check_unique(specs)
-    if count < 1:
-        raise SweepError(f"--sample must be at least 1, got {count}")
+    if not 1 <= count <= MAX_RUNS:
+        raise SweepError(f"--sample must be from 1 to {MAX_RUNS:,}, got {count}")
     rng = np.random.default_rng(seed)
     return [{s.key: s.draw(rng) for s in specs} for _ in range(count)]
 
@@ -259,6 +268,9 @@ def build_plan(experiment_path: Path, points: Sequence[Mapping[str, Any]],
     """Every point under every controller; point-major order (run 0..N-1)."""
     text = read_experiment_text(experiment_path)
     unique = list(dict.fromkeys(controllers))
+    if len(points) * len(unique) > MAX_RUNS:
+        raise SweepError(f"{len(points):,} points under {len(unique)} controllers is more than a sweep may run "
+                         f"({MAX_RUNS:,}); draw fewer points with --sample N")
     runs = tuple(RunSpec(i, c, dict(p)) for i, (p, c) in enumerate(itertools.product(points, unique)))
     return SweepPlan(text, str(experiment_path), runs, keep_tlogs, description)
 
@@ -354,7 +366,7 @@ def execute_task(task: RunTask) -> RunOutcome:
     can report it in one line after keeping every finished row."""
     try:
         if task.run_dir is not None:
-            result = execute_run(task.experiment, task.controller, claim_directory(Path(task.run_dir), True))
+            result = execute_run(task.experiment, task.controller, make_inner_directory(Path(task.run_dir)))
         else:
             result = simulate(task.experiment, task.controller)
     except Exception as exc:
@@ -483,9 +495,12 @@ class Sweep:
         self.n_metrics = len(metric_names(n_obstacles))
 
     @staticmethod
-    def start(plan: SweepPlan, directory: Path, force: bool = False) -> Sweep:
+    def start(plan: SweepPlan, directory: Path, force: bool = False, claimed: bool = False) -> Sweep:
+        """A new sweep in `directory`: claimed here (a new or empty directory), or already claimed
+        by the caller (`runs.output_directory`, which replaces an old one at the end)."""
         experiments = validate_plan(plan)  # before anything is written
-        claim_directory(directory, force)
+        if not claimed:
+            claim_directory(directory, force, "sweep")
         sweep = Sweep(directory, plan, experiments)
         (directory / INCOMPLETE).write_text("incomplete: the sweep started and has not finished\n",
                                             encoding="utf-8")
@@ -498,6 +513,9 @@ class Sweep:
         plan_path = directory / PLAN_FILE
         if not plan_path.is_file():
             raise SweepError(f"{directory}: not a sweep directory (no {PLAN_FILE})")
+        if not is_marked(directory):
+            raise SweepError(f"{directory}: not a directory rvz created (no .rvz-run marker); rvz writes "
+                             "only into its own directories")
         plan = SweepPlan.from_json(plan_path.read_text(encoding="utf-8"), str(plan_path))
         return Sweep(directory, plan, validate_plan(plan))
 
