@@ -37,7 +37,7 @@ def test_simulate_writes_a_complete_run_directory(tmp_path: Path, short_experime
     result = invoke("simulate", str(short_experiment_file), "--controller", "joint", "--out", str(out), "-q")
     assert result.exit_code == 0
     assert "joint controller" in result.output and str(out) in " ".join(result.output.split())
-    assert sorted(p.name for p in out.iterdir()) == ["experiment.toml", "metrics.csv", "run.tlog",
+    assert sorted(p.name for p in out.iterdir()) == [".rvz-run", "experiment.toml", "metrics.csv", "run.tlog",
                                                       "timeseries.csv"]
     with (out / "metrics.csv").open() as f:
         metrics = {row["metric"]: row["value"] for row in csv.DictReader(f)}
@@ -98,7 +98,7 @@ def test_compare_prints_table_one_and_writes_compare_csv_and_plots(tmp_path: Pat
     for r in landing.values():
         rel = (float(r["rvz"]) - float(r["paper"])) / float(r["paper"])
         assert float(r["rel_diff"]) == pytest.approx(rel)
-    assert sorted(p.name for p in out.iterdir()) == ["compare.csv", "plots", "scenario1-consensus",
+    assert sorted(p.name for p in out.iterdir()) == [".rvz-run", "compare.csv", "plots", "scenario1-consensus",
                                                       "scenario1-joint"]
     # --plots: both controllers in the same figures, and each run's own figures
     figures = ["altitude", "distance", "effort", "relative_errors", "trajectories"]

@@ -15,7 +15,7 @@ from conftest import EXPERIMENTS
 from rvzcli.cli import app
 from rvzcli.config.experiment import ExperimentError, apply_overrides, load_raw, parse_experiment_data
 from rvzcli.engine.loop import ControllerChoice, simulate
-from rvzcli.studies.runs import INCOMPLETE, read_metrics
+from rvzcli.studies.runs import INCOMPLETE, MARKER, read_metrics
 from rvzcli.studies.sweep import (
     PLAN_FILE,
     TABLE_FILE,
@@ -245,6 +245,9 @@ def test_a_damaged_sweep_directory_is_refused(serial_sweep: Path, tmp_path: Path
     damaged.mkdir()
     (damaged / PLAN_FILE).write_text((serial_sweep / PLAN_FILE).read_text())
     (damaged / TABLE_FILE).write_text("run,something,else\n")
+    with pytest.raises(SweepError, match="not a directory rvz created"):
+        Sweep.open(damaged)
+    (damaged / MARKER).write_text((serial_sweep / MARKER).read_text())
     with pytest.raises(SweepError, match="columns are not this sweep's"):
         Sweep.open(damaged).status()
     (damaged / PLAN_FILE).write_text("{not json")

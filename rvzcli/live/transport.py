@@ -13,14 +13,17 @@ Two uses, one transport (plugged into `sim.simulate` as its `Transport`):
   misses its tick is applied at the next one and counted late. A vehicle whose setpoints stop holds
   after `[link] lost_link_timeout_s` (rvzcli.onboard.failsafe).
 
-Everything that crosses the UDP link in either direction goes into the run's tlog, stamped with the
-simulated time it was handled at. Nothing here runs, or changes a byte, when no --link is given.
+Every packet that crosses the UDP link in either direction goes into the run's tlog, stamped with the
+simulated time it was handled at; of what is received, only whole, CRC-checked packets of known
+messages (`TlogIntake`): garbage is counted by reason and never written, so it cannot make a
+neighbouring packet unreadable in the log. Nothing here runs, or changes a byte, when no --link is given.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
@@ -37,7 +40,7 @@ from rvzcli.link.bus import Link, message_id
 from rvzcli.link.endpoints import REFUSAL_REASONS, VehicleEndpoint, time_boot_ms
 from rvzcli.link.signing import SignatureCheck
 from rvzcli.live.services import VehicleServices
-from rvzcli.live.udp import Direction, Framer, Peer, UdpPort, is_unknown
+from rvzcli.live.udp import Direction, Framed, Framer, Peer, UdpPort, is_unknown
 from rvzcli.onboard.failsafe import LostLinkFailsafe
 
 _NAN3: Vec3 = (math.nan, math.nan, math.nan)
@@ -79,6 +82,41 @@ class ReceivedCommand(Command):
         return self.applied
 
 
+INTAKE_REASONS = ("empty datagram", "not MAVLink", "bad CRC or cut short", "unknown message id",
+                  "invalid incompat flags")
+
+
+class TlogIntake:
+    """Decides whether a piece of a received datagram may enter the tlog: only a whole packet whose
+    CRC was checked (a message id the dialect knows) with valid MAVLink 2 flags. Everything else is
+    counted by reason (`refused`)."""
+
+    def __init__(self) -> None:
+        self.refused: Counter[str] = Counter()
+
+    def admit(self, piece: Framed) -> bool:
+        reason = self.reason(piece)
+        if reason is not None:
+            self.refused[reason] += 1
+        return reason is None
+
+    def empty_datagram(self) -> None:
+        self.refused["empty datagram"] += 1
+
+    @staticmethod
+    def reason(piece: Framed) -> str | None:
+        """Why `piece` may not be logged, or None if it may."""
+        data = piece.data
+        if piece.message is None:
+            magic = data[0] in (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
+            return "bad CRC or cut short" if magic else "not MAVLink"
+        if is_unknown(piece.message):
+            return "unknown message id"
+        if data[0] == mavlink2.PROTOCOL_MARKER_V2 and data[2] & ~mavlink2.MAVLINK_IFLAG_SIGNED:
+            return "invalid incompat flags"
+        return None
+
+
 class LiveTransport:
     """The UDP side of a run: forwarding, pacing, answering, and (external) setpoint intake."""
 
@@ -91,6 +129,7 @@ class LiveTransport:
         self.clock = clock
         self.tick_s = exp.substeps_per_tick * exp.sim.step_s
         self.framer = Framer()
+        self.intake = TlogIntake()
         self.link: Link | None = None
         self.vehicles: dict[int, VehicleEndpoint] = {}
         self.services: dict[int, VehicleServices] = {}
@@ -217,20 +256,23 @@ class LiveTransport:
 
     def _take_in(self, datagrams: list[tuple[bytes, Peer]]) -> None:
         for data, peer in datagrams:
+            if not data:
+                self.intake.empty_datagram()
             for piece in self.framer.split(data):
                 if piece.message is None:
                     self.malformed += 1
-                else:
+                    self.intake.admit(piece)
+                elif is_unknown(piece.message):
+                    self.packets_in += 1
+                    self.unknown_messages += 1
+                    self.intake.admit(piece)
+                elif self.intake.admit(piece):
                     self._handle(piece.data, piece.message, peer)
 
     def _handle(self, packet: bytes, message: mavlink2.MAVLink_message, peer: Peer) -> None:
         assert self.link is not None
         t = self._now_s
         self.packets_in += 1
-        if is_unknown(message):
-            self.unknown_messages += 1
-            self.link.inject([packet], t)
-            return
         self.peer_systems.add(message.get_srcSystem())
         endpoint = None
         if message.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
@@ -297,7 +339,9 @@ class LiveTransport:
             ("link_malformed", self.malformed, "", "received bytes that were not a whole packet with a valid CRC "
              "(each run of them counted once)"),
             ("link_unknown_messages", self.unknown_messages, "", "received packets of message ids outside "
-             "the common dialect (logged, not read)"),
+             "the common dialect (their CRC cannot be checked: counted, not logged, not read)"),
+            *((f"link_not_logged_{_slug(reason)}", self.intake.refused[reason], "",
+               f"received pieces kept out of run.tlog: {reason}") for reason in INTAKE_REASONS),
             ("setpoints_to_unknown_system", self.setpoints_unknown_target, "",
              "SET_POSITION_TARGET_LOCAL_NED addressed to a system id that is not a vehicle"),
         ]

@@ -13,7 +13,10 @@ nothing else in the process notices. (rvz's own link imports the v2 dialect modu
 
 from __future__ import annotations
 
+import mmap
 import os
+import stat
+import struct
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -21,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from fastcrc.crc16 import mcrf4xx
 from pymavlink import mavutil
 
 from rvzcli.core.errors import RvzError
@@ -29,7 +33,11 @@ DIALECT = "all"  # every message definition pymavlink ships, so any vehicle's lo
 TIMESTAMP_BYTES = 8
 # A tlog stamps records with microseconds since the Unix epoch; outside these years a "timestamp"
 # is more likely 8 bytes of something else.
-PLAUSIBLE_UNIX_S = (315_532_800.0, 4_102_444_800.0)  # 1980-01-01 .. 2100-01-01
+PLAUSIBLE_UNIX_S = (946_684_800.0, 4_102_444_800.0)  # 2000-01-01 .. 2100-01-01
+MAX_STEP_S = 86_400.0  # a record stamped more than a day from its neighbour is not timing
+REANCHOR_RECORDS = 3  # this many consecutive records agreeing with each other start a new time line
+_MAGIC = (0xFD, 0xFE)  # MAVLink 2, MAVLink 1
+_SIGNED = 0x01
 
 
 class TlogError(RvzError):
@@ -40,6 +48,13 @@ class TlogError(RvzError):
 class SkippedBytes:
     offset: int
     length: int
+
+
+@dataclass(frozen=True, slots=True)
+class ImplausibleStamp:
+    offset: int  # the record's first byte
+    stamp_s: float  # what its 8 bytes say, in Unix seconds
+    reason: str
 
 
 @dataclass(slots=True)
@@ -53,8 +68,7 @@ class ReadAccount:
     skipped: list[SkippedBytes] = field(default_factory=list)  # stretches between records
     truncated_bytes: int = 0  # after the last whole record: an unfinished one
     unknown_ids: Counter[int] = field(default_factory=Counter)  # ids the dialect lacks (no CRC check)
-    implausible_timestamps: int = 0
-    out_of_order_timestamps: int = 0
+    implausible: list[ImplausibleStamp] = field(default_factory=list)  # skipped for timing
     finished: bool = False  # the whole file was read
 
     @property
@@ -86,10 +100,10 @@ class ReadAccount:
             out.append(f"{sum(self.unknown_ids.values())} packet(s) with message ids the '{DIALECT}' "
                        f"dialect does not define ({ids}) were not counted: their CRC cannot be checked "
                        "(bytes that look like a packet, or a private dialect)")
-        if self.implausible_timestamps:
-            out.append(f"{self.implausible_timestamps} record(s) carry timestamps outside 1980-2100")
-        if self.out_of_order_timestamps:
-            out.append(f"{self.out_of_order_timestamps} record(s) are stamped earlier than the record before")
+        if self.implausible:
+            first = self.implausible[0]
+            out.append(f"{len(self.implausible)} record(s) carry implausible timestamps, not used for timing "
+                       f"(first at byte {first.offset}: {first.reason})")
         return out
 
     def summary(self) -> str:
@@ -125,17 +139,122 @@ def mavutil_state(mavlink2: bool, dialect: str) -> Iterator[None]:
 
 
 def _check_readable(path: Path) -> int:
+    """The size of `path` if it is a regular file that can be opened; TlogError otherwise (a FIFO or
+    a device is refused before it is opened, so reading never blocks)."""
     try:
-        if path.is_dir():
+        info = path.stat()
+        if stat.S_ISDIR(info.st_mode):
             raise TlogError(f"{path}: is a directory, not a tlog")
-        size = path.stat().st_size
+        if not stat.S_ISREG(info.st_mode):
+            raise TlogError(f"{path}: not a regular file (a pipe, socket or device); rvz reads tlogs from files")
         with path.open("rb"):
             pass
     except FileNotFoundError:
         raise TlogError(f"{path}: no such file") from None
     except OSError as exc:
         raise TlogError(f"{path}: cannot read: {exc.strerror}") from None
-    return size
+    return info.st_size
+
+
+class StampJudge:
+    """Which record timestamps are timing: from 2000 to 2100, and at most a day after the previous
+    timing record (never earlier). Before any is known, a stamp is timing if the next record's is
+    0 to 1 day after it. REANCHOR_RECORDS consecutive non-timing stamps that agree with each other
+    start a new time line (a log that really jumps)."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+        self._run: list[float] = []
+
+    def judge(self, stamp: float, next_stamp: float | None) -> str | None:
+        """None if `stamp` is timing, else why not."""
+        reason = self._reason(stamp, next_stamp)
+        if reason is None:
+            self.last, self._run = stamp, []
+            return None
+        if PLAUSIBLE_UNIX_S[0] <= stamp <= PLAUSIBLE_UNIX_S[1]:
+            agrees = bool(self._run) and 0.0 <= stamp - self._run[-1] <= MAX_STEP_S
+            self._run = [*self._run, stamp] if agrees else [stamp]
+            if len(self._run) >= REANCHOR_RECORDS:
+                self.last, self._run = stamp, []
+        return reason
+
+    def _reason(self, stamp: float, next_stamp: float | None) -> str | None:
+        if not PLAUSIBLE_UNIX_S[0] <= stamp <= PLAUSIBLE_UNIX_S[1]:
+            return f"{_stamp_text(stamp)} is outside 2000-2100"
+        if self.last is None:
+            if next_stamp is None or 0.0 <= next_stamp - stamp <= MAX_STEP_S:
+                return None
+            return f"{_stamp_text(stamp)} is more than a day from the next record's"
+        if stamp < self.last:
+            return f"{_stamp_text(stamp)} goes back {self.last - stamp:.6g} s"
+        if stamp - self.last > MAX_STEP_S:
+            return f"{_stamp_text(stamp)} jumps {stamp - self.last:.6g} s ahead"
+        return None
+
+
+def _stamp_text(stamp: float) -> str:
+    return f"stamp {stamp:.6g} s"
+
+
+def plausible_time(msg: Any) -> bool:
+    """Whether a message from `TlogReader.messages` carries a timing stamp (see `StampJudge`)."""
+    return bool(getattr(msg, "_rvz_time_ok", True))
+
+
+class _Resync:
+    """After garbage, where the next record may start: the next place whose byte 8 is a MAVLink
+    magic byte and whose header and CRC make a whole packet of a known message. Searching with
+    `bytes.find` over a memory map keeps garbage about as cheap to read as records."""
+
+    def __init__(self, path: Path, size: int, dialect: Any) -> None:
+        self.size = size
+        self.dialect = dialect
+        self._file = path.open("rb")
+        self.data: mmap.mmap | bytes = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+        self._next = dict.fromkeys(_MAGIC, -1)
+
+    def close(self) -> None:
+        if isinstance(self.data, mmap.mmap):
+            self.data.close()
+        self._file.close()
+
+    def _next_magic(self, start: int) -> int:
+        """The first magic byte at or after `start`, -1 if none (each byte's last find is kept, and
+        "none left" is remembered as the file size, so no stretch is searched twice)."""
+        for magic, cached in self._next.items():
+            if cached < start:
+                found = self.data.find(bytes((magic,)), start)
+                self._next[magic] = self.size if found < 0 else found
+        nearest = min(self._next.values())
+        return -1 if nearest >= self.size else nearest
+
+    def next_record(self, start: int) -> int:
+        """The first record start >= `start` that holds a whole, CRC-valid packet; the file size if none."""
+        position = start + TIMESTAMP_BYTES
+        while (magic_at := self._next_magic(position)) >= 0:
+            if self._valid_packet(magic_at):
+                return magic_at - TIMESTAMP_BYTES
+            position = magic_at + 1
+        return self.size
+
+    def _valid_packet(self, i: int) -> bool:
+        data, mav = self.data, self.dialect
+        if data[i] == 0xFD:
+            if i + 10 > self.size or data[i + 2] & ~_SIGNED:
+                return False
+            length, msg_id, header = data[i + 1], int.from_bytes(data[i + 7:i + 10], "little"), 10
+            total = header + length + 2 + (13 if data[i + 2] & _SIGNED else 0)
+        else:
+            if i + 6 > self.size:
+                return False
+            length, msg_id, header = data[i + 1], data[i + 5], 6
+            total = header + length + 2
+        kind = mav.mavlink_map.get(msg_id)
+        if kind is None or i + total > self.size or length > kind.unpacker.size:
+            return False
+        crc = mcrf4xx(bytes(data[i + 1:i + header + length]) + bytes((kind.crc_extra,)))
+        return crc == int.from_bytes(data[i + header + length:i + header + length + 2], "little")
 
 
 class TlogReader:
@@ -150,24 +269,39 @@ class TlogReader:
         account = self.account
         with mavutil_reading_state():
             log = mavutil.mavlogfile(str(self.path), robust_parsing=True)
+            log.scan_timestamp = lambda tbuf: struct.unpack(">Q", tbuf)[0] * 1.0e-6  # resync is ours
+            resync = _Resync(self.path, account.size_bytes, mavutil.mavlink)
             try:
-                yield from self._records(log, account)
+                yield from self._judged(self._records(log, account, resync), account)
             finally:
+                resync.close()
                 log.close()
 
     @staticmethod
-    def _records(log: Any, account: ReadAccount) -> Iterator[Any]:
+    def _judged(records: Iterator[tuple[Any, int]], account: ReadAccount) -> Iterator[Any]:
+        """Each message with `_rvz_time_ok` set (one record of look-ahead), implausible stamps noted."""
+        judge = StampJudge()
+        held: tuple[Any, int] | None = None
+        for record in records:
+            if held is not None:
+                yield _settle(judge, held, record[0]._timestamp, account)
+            held = record
+        if held is not None:
+            yield _settle(judge, held, None, account)
+
+    @staticmethod
+    def _records(log: Any, account: ReadAccount, resync: _Resync) -> Iterator[tuple[Any, int]]:
         previous_end = 0
-        last_stamp = None
         while True:
+            attempt = log.f.tell() - log.mav.buf_len()
             msg = log.recv_msg()
             if msg is None:
                 break
             kind = msg.get_type()
-            if kind == "BAD_DATA":
-                continue
-            if kind.startswith("UNKNOWN_"):
-                account.unknown_ids[int(kind.removeprefix("UNKNOWN_"))] += 1
+            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):
+                if kind.startswith("UNKNOWN_"):
+                    account.unknown_ids[int(kind.removeprefix("UNKNOWN_"))] += 1
+                _restart(log, resync.next_record(attempt + 1))
                 continue
             end = log.f.tell() - log.mav.buf_len()
             length = len(msg.get_msgbuf()) + TIMESTAMP_BYTES
@@ -177,15 +311,27 @@ class TlogReader:
             previous_end = end
             account.messages += 1
             account.message_bytes += length
-            stamp = msg._timestamp
-            if not PLAUSIBLE_UNIX_S[0] <= stamp <= PLAUSIBLE_UNIX_S[1]:
-                account.implausible_timestamps += 1
-            if last_stamp is not None and stamp < last_stamp:
-                account.out_of_order_timestamps += 1
-            last_stamp = stamp
-            yield msg
+            yield msg, start
         account.truncated_bytes = account.size_bytes - previous_end
         account.finished = True
+
+
+def _settle(judge: StampJudge, record: tuple[Any, int], next_stamp: float | None, account: ReadAccount) -> Any:
+    msg, offset = record
+    reason = judge.judge(msg._timestamp, next_stamp)
+    msg._rvz_time_ok = reason is None
+    if reason is not None:
+        account.implausible.append(ImplausibleStamp(offset, msg._timestamp, reason))
+    return msg
+
+
+def _restart(log: Any, position: int) -> None:
+    """Point mavutil's reader at `position` with an empty parser (the start of a record)."""
+    log.f.seek(position)
+    log.mav.buf = bytearray()
+    log.mav.buf_index = 0
+    log.mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
+    log.mav.have_prefix_error = False
 
 
 def tlog_of(source: Path) -> Path:

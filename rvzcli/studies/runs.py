@@ -122,7 +122,8 @@ def check_target(path: Path, force: bool) -> bool:
         raise RunDirectoryError(f"{path}: not a directory rvz created (it holds {_entries(path)}); rvz "
                                 "replaces only its own run directories, even with --force: choose another --out")
     if not force:
-        raise RunDirectoryError(f"{path}: already holds an rvz run or results; choose another --out or pass --force")
+        raise RunDirectoryError(f"{path}: already holds a run or results written by rvz; choose another --out "
+                                "or pass --force")
     return True
 
 
@@ -131,7 +132,7 @@ def claim_directory(path: Path, force: bool = False, kind: str = "run") -> Path:
     directory already there is never replaced here (that is `output_directory`'s job, at the end
     of a run): with or without `force`, anything in the way is a RunDirectoryError."""
     if check_target(path, force):
-        raise RunDirectoryError(f"{path}: already holds an rvz run or results; choose another --out")
+        raise RunDirectoryError(f"{path}: already holds a run or results written by rvz; choose another --out")
     try:
         path.mkdir(parents=True, exist_ok=True)
         _mark(path, kind)
