@@ -131,6 +131,9 @@ def place_consensus_poles(poles: Sequence[complex], k4: float) -> ConsensusGains
             f"the pole {format_pole(lonely)} has no conjugate partner {format_pole(lonely.conjugate())}: "
             "eq. (23) has real coefficients, so complex poles come in conjugate pairs")
     c2, c1, c0 = characteristic_coefficients(poles)
+    if not all(math.isfinite(c) for c in (c2, c1, c0, k4 * (c2 - k4))):
+        raise PolePlacementError("these poles are too far from 0: the coefficients of eq. (23) overflow "
+                                 "(use poles of at most about 1e100 1/s)")
     k3 = c1 - k4 * (c2 - k4)
     scale = max(abs(c1), k4 * abs(c2 - k4), 1e-300)
     if abs(k3) <= _TOLERANCE * scale:

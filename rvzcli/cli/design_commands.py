@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -15,6 +16,7 @@ from rvzcli.analysis.report import consensus_gain_table, joint_gain_table, pole_
 from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, stability_report
 from rvzcli.cli.common import console, user_errors
 from rvzcli.config.experiment import load_experiment
+from rvzcli.core.errors import RvzError
 
 tune_app = typer.Typer(help="Design controller gains: pole placement for the consensus controllers, "
                             "LQR for the joint controller.", no_args_is_help=True)
@@ -84,6 +86,8 @@ def stability_command(
 ) -> None:
     """Closed-loop poles of every controller's linear model: damping, time constants, stability."""
     with user_errors():
+        if not 0.0 <= margin < math.inf:  # also refuses NaN
+            raise RvzError(f"--margin must be a finite rate >= 0 in 1/s, got {margin:g}")
         exp = load_experiment(experiment)
         loops = stability_report(exp)
     for loop in loops:

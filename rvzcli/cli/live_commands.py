@@ -68,10 +68,10 @@ def run_over_link(
         external = choice is ExternalController.EXTERNAL
         transport = LiveTransport(exp, port, options, external)
         who = "the external controller" if external else "a ground station"
-        transport.wait_for_peer(lambda: err_console.print(
-            f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."))
+        transport.wait_for_peer(lambda: err_console.print(escape(
+            f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."), soft_wrap=True))
         if address.direction is Direction.OUT:
-            err_console.print(f"sending to {address} ({options.describe()})")
+            err_console.print(escape(f"sending to {address} ({options.describe()})"), soft_wrap=True)
         with progress_bar(quiet) as bar:
             task = bar.add_task(escape(f"{exp.name} / {choice.value} over {address}"), total=exp.sim.duration_s,
                                 sim_time="")

@@ -45,7 +45,9 @@ def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None) -
     """An explicit file wins; otherwise the paper's scenario picked by the obstacle count."""
     if experiment is not None:
         if obstacles is not None:
-            err_console.print(f"note: --obstacles {obstacles.value} ignored; {experiment} defines the obstacles")
+            err_console.print(escape(f"note: --obstacles {obstacles.value} ignored; {experiment} defines the "
+                                     "obstacles"),
+                              soft_wrap=True)
         return load_experiment(experiment)
     chosen = obstacles or ObstacleSet.SCENARIO1
     if chosen is ObstacleSet.SCENARIO2:

@@ -20,22 +20,24 @@ from rich.console import Group
 from rich.markup import escape
 from rich.table import Table
 
-from rvzcli.reporting.logread import ReadAccount, TlogReader, require_usable, tlog_of
+from rvzcli.reporting.logread import ReadAccount, TlogReader, plausible_time, require_usable, tlog_of
 from rvzcli.studies.runs import INCOMPLETE, read_metrics
 
 
 @dataclass(slots=True)
 class MessageStats:
     count: int
-    first_s: float
-    last_s: float
+    first_s: float | None = None  # the first and last plausible stamps [Unix s]; None: none was
+    last_s: float | None = None
+    timed: int = 0  # records with a plausible stamp
 
     @property
     def mean_rate_hz(self) -> float | None:
-        """(count - 1) messages over the time from the first to the last: the mean rate while sent."""
-        if self.count < 2 or self.last_s <= self.first_s:
+        """(timed - 1) messages over the time from the first to the last plausible stamp: the mean
+        rate while sent."""
+        if self.timed < 2 or self.first_s is None or self.last_s is None or self.last_s <= self.first_s:
             return None
-        return (self.count - 1) / (self.last_s - self.first_s)
+        return (self.timed - 1) / (self.last_s - self.first_s)
 
 
 @dataclass(slots=True)
@@ -46,12 +48,15 @@ class ComponentSummary:
     autopilot: int | None = None
     messages: dict[str, MessageStats] = field(default_factory=dict)
 
-    def add(self, kind: str, stamp: float) -> None:
+    def add(self, kind: str, stamp: float | None) -> None:
+        """Count one `kind` message; `stamp` [Unix s] None if its timestamp is not plausible."""
         stats = self.messages.get(kind)
         if stats is None:
-            self.messages[kind] = MessageStats(1, stamp, stamp)
-        else:
-            stats.count += 1
+            stats = self.messages[kind] = MessageStats(0)
+        stats.count += 1
+        if stamp is not None:
+            stats.timed += 1
+            stats.first_s = stamp if stats.first_s is None else stats.first_s
             stats.last_s = stamp
 
 
@@ -93,13 +98,14 @@ def summarize_tlog(path: Path) -> LogSummary:
         component = components.get(key)
         if component is None:
             component = components[key] = ComponentSummary(*key)
-        stamp = msg._timestamp
+        stamp = msg._timestamp if plausible_time(msg) else None
         kind = msg.get_type()
         component.add(kind, stamp)
         if kind == "HEARTBEAT":
             component.mav_type, component.autopilot = msg.type, msg.autopilot
-        start = stamp if start is None else min(start, stamp)
-        end = stamp if end is None else max(end, stamp)
+        if stamp is not None:
+            start = stamp if start is None else min(start, stamp)
+            end = stamp if end is None else max(end, stamp)
     require_usable(reader.account)
     return LogSummary(reader.account, sorted(components.values(), key=lambda c: (c.system_id, c.component_id)),
                       start, end, run_outcome(path.parent))
@@ -143,7 +149,10 @@ def enum_name(enum: str, value: int | None) -> str | None:
 def _iso(stamp: float | None) -> str | None:
     if stamp is None:
         return None
-    return datetime.fromtimestamp(stamp, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+    try:
+        return datetime.fromtimestamp(stamp, UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+    except (ValueError, OverflowError, OSError):  # outside what a date can hold
+        return None
 
 
 def summary_to_json(summary: LogSummary) -> dict[str, Any]:
@@ -156,6 +165,8 @@ def summary_to_json(summary: LogSummary) -> dict[str, Any]:
             "skipped": [{"offset": s.offset, "length": s.length} for s in a.skipped],
             "truncated_bytes": a.truncated_bytes,
             "unknown_message_ids": {str(k): v for k, v in sorted(a.unknown_ids.items())},
+            "implausible_timestamps": [{"offset": i.offset, "stamp_s": i.stamp_s, "reason": i.reason}
+                                       for i in a.implausible[:1000]],
             "problems": a.problems(),
         },
         "time_span": {"start_unix_s": summary.start_unix_s, "end_unix_s": summary.end_unix_s,
@@ -196,11 +207,17 @@ def outcome_text(o: RunOutcome) -> str:
     return text
 
 
+def _span_line(summary: LogSummary) -> str:
+    if summary.duration_s is None:
+        return "time span: unknown (no record carries a plausible timestamp)"
+    return f"time span: {_iso(summary.start_unix_s)} .. {_iso(summary.end_unix_s)} ({summary.duration_s:.2f} s)"
+
+
 def summary_renderable(summary: LogSummary) -> Group:
     """Rich output: the file, what was read, the time span, the run; then a table per component."""
     a = summary.account
     lines = [f"[bold]{escape(str(a.path))}[/]", f"read:      {escape(a.summary())}",
-             f"time span: {_iso(summary.start_unix_s)} .. {_iso(summary.end_unix_s)} ({summary.duration_s:.2f} s)"]
+             _span_line(summary)]
     if summary.outcome is not None:
         lines.append(f"rvz run:   {escape(outcome_text(summary.outcome))}")
     parts: list[Any] = ["\n".join(lines)]

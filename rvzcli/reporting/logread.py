@@ -69,11 +69,14 @@ class ReadAccount:
     truncated_bytes: int = 0  # after the last whole record: an unfinished one
     unknown_ids: Counter[int] = field(default_factory=Counter)  # ids the dialect lacks (no CRC check)
     implausible: list[ImplausibleStamp] = field(default_factory=list)  # skipped for timing
+    timed: int = 0  # records whose timestamp is plausible (`StampJudge`)
     finished: bool = False  # the whole file was read
 
     @property
     def usable(self) -> bool:
-        return self.messages > 0
+        """At least one record decoded and carries a plausible timestamp (random bytes before a
+        packet, as in a raw capture, are not a tlog's timestamp)."""
+        return self.timed > 0
 
     @property
     def skipped_bytes(self) -> int:
@@ -85,7 +88,8 @@ class ReadAccount:
         if self.size_bytes == 0:
             return ["the file is empty (0 bytes)"]
         if not self.usable:
-            out.append(f"no MAVLink record found in {self.size_bytes} bytes: this is not a tlog "
+            which = " with a plausible timestamp" if self.messages else ""
+            out.append(f"no MAVLink record found{which} in {self.size_bytes} bytes: this is not a tlog "
                        "(8-byte big-endian microsecond timestamp + MAVLink packet, repeated)")
         if self.skipped and self.usable:
             first = self.skipped[0]
@@ -320,6 +324,7 @@ def _settle(judge: StampJudge, record: tuple[Any, int], next_stamp: float | None
     msg, offset = record
     reason = judge.judge(msg._timestamp, next_stamp)
     msg._rvz_time_ok = reason is None
+    account.timed += reason is None
     if reason is not None:
         account.implausible.append(ImplausibleStamp(offset, msg._timestamp, reason))
     return msg

@@ -18,9 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rvzcli.core.errors import RvzError
-from rvzcli.reporting.logread import ReadAccount, TlogReader, require_usable
+from rvzcli.reporting.logread import ReadAccount, TlogReader, plausible_time, require_usable
 
 DEFAULT_TARGET = "udpout:127.0.0.1:14550"
+MAX_WAIT_S = 10.0  # wall-clock cap on the wait between two packets, whatever the log's gap
 
 
 class ReplayError(RvzError):
@@ -99,32 +100,53 @@ Progress = Callable[[float, int], None]  # (log time since the first packet [s],
 
 
 def replay(path: Path, target: Target, speed: float, progress: Progress | None = None) -> ReplayResult:
-    """Send every decoded packet of `path` to `target`, packet i at (t_i - t_0) / speed after the
-    first (speed 0: as fast as possible). Ctrl-C ends it early; the result says so."""
+    """Send every decoded packet of `path` to `target`, each after the previous one by the log's
+    gap between them divided by `speed` (speed 0: as fast as possible), at most MAX_WAIT_S of wall
+    clock. Only plausible stamps pace (`logread.StampJudge`): a packet whose stamp is not is sent
+    right after the one before. Ctrl-C ends it early; the result says so."""
     check_speed(speed)
     reader = TlogReader(path)
     sender = _Sender(target)
-    sent, first, span, interrupted = 0, None, 0.0, False
+    pacer = _Pacer(speed)
+    sent, interrupted = 0, False
     started = time.monotonic()
     try:
         with closing(reader.messages()) as messages:
             for msg in messages:
-                stamp = msg._timestamp
-                if first is None:
-                    first = stamp
-                span = max(span, stamp - first)
-                if speed > 0.0:
-                    delay = started + (stamp - first) / speed - time.monotonic()
-                    if delay > 0.0:
-                        time.sleep(delay)
+                if plausible_time(msg):
+                    pacer.wait_for(msg._timestamp)
                 sender.send(msg.get_msgbuf())
                 sent += 1
                 if progress is not None and sent % 200 == 0:
-                    progress(stamp - first, sent)
+                    progress(pacer.span_s, sent)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         sender.close()
     if not interrupted:
         require_usable(reader.account)
-    return ReplayResult(target, sent, span, time.monotonic() - started, interrupted, reader.account)
+    return ReplayResult(target, sent, pacer.span_s, time.monotonic() - started, interrupted, reader.account)
+
+
+class _Pacer:
+    """Waits until a packet stamped `stamp` [s] is due: the previous paced packet's wall-clock time
+    plus the log's gap / speed, capped at MAX_WAIT_S."""
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+        self.first: float | None = None
+        self.previous = 0.0
+        self.due = 0.0
+        self.span_s = 0.0  # log time covered so far (plausible stamps only)
+
+    def wait_for(self, stamp: float) -> None:
+        if self.first is None:
+            self.first, self.previous, self.due = stamp, stamp, time.monotonic()
+            return
+        self.span_s = max(self.span_s, stamp - self.first)
+        if self.speed > 0.0:
+            self.due += min(max(stamp - self.previous, 0.0) / self.speed, MAX_WAIT_S)
+            delay = self.due - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+        self.previous = stamp

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from rvzcli.core import frames
 from rvzcli.core.errors import RvzError
 from rvzcli.link.endpoints import DESCENT_STARTED_TEXT
-from rvzcli.reporting.logread import TlogReader, require_usable
+from rvzcli.reporting.logread import TlogReader, plausible_time, require_usable
 
 AERIAL_TYPES = frozenset({
     mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_TYPE_COAXIAL,
@@ -125,6 +125,8 @@ def extract_series(path: Path) -> RunSeries:
     descent_stamp = None
     first = last = None
     for msg in reader.messages():
+        if not plausible_time(msg):  # cannot be placed in time: not drawn (the account says so)
+            continue
         stamp = msg._timestamp
         first = stamp if first is None else first
         last = stamp
@@ -139,7 +141,8 @@ def extract_series(path: Path) -> RunSeries:
         elif kind == "STATUSTEXT" and descent_stamp is None and msg.text == DESCENT_STARTED_TEXT:
             descent_stamp = stamp
     require_usable(reader.account)
-    assert first is not None and last is not None
+    if first is None or last is None:
+        raise SeriesError(f"{path}: no record carries a plausible timestamp; nothing can be placed in time")
     tracks = {sid: _track(sid, mav_types.get(sid, -1), rows, first) for sid, rows in positions.items()}
     uav = _pick(tracks, AERIAL_TYPES, "aerial vehicle", path)
     ugv = _pick(tracks, GROUND_TYPES, "ground vehicle", path)

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
@@ -28,7 +29,7 @@ def _num(value: float | None, digits: int = 4) -> str:
 
 def run_summary(result: RunResult, run_dir: Path | None) -> Table:
     m = result.metrics
-    title = f"{result.experiment.name} - {result.controller.value} controller"
+    title = escape(f"{result.experiment.name} - {result.controller.value} controller")
     table = Table(title=title, show_header=True, header_style="bold")
     table.add_column("metric")
     table.add_column("value", justify="right")
@@ -57,7 +58,7 @@ def run_summary(result: RunResult, run_dir: Path | None) -> Table:
     table.add_row("MAVLink packets (setpoints obeyed / refused)",
                   f"{result.packets} ({result.setpoints_accepted} / {result.setpoints_rejected})", "")
     if run_dir is not None:
-        table.caption = f"written to {run_dir}"
+        table.caption = escape(f"written to {run_dir}")
     return table
 
 
