@@ -14,8 +14,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from rvzcli.core.errors import RvzError
 
-console = Console(highlight=False)
-err_console = Console(stderr=True, highlight=False)
+console = Console(highlight=False, emoji=False)  # ":smile:" in a path is printed as written
+err_console = Console(stderr=True, highlight=False, emoji=False)
 
 # Options several commands share, spelt and explained once.
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]

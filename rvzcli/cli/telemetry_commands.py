@@ -11,6 +11,7 @@ from rich.markup import escape
 
 from rvzcli.cli.common import EXIT_INTERRUPTED, console, err_console, user_errors
 from rvzcli.reporting.inspect import summarize_tlog, summary_renderable, summary_to_json
+from rvzcli.reporting.logread import check_readable
 from rvzcli.reporting.plot import PlotFormat, plot_run
 from rvzcli.reporting.replay import DEFAULT_TARGET, check_speed, parse_target, replay
 
@@ -68,6 +69,7 @@ def replay_command(
     """Send a tlog's packets, paced by their timestamps, to a ground station; Ctrl-C stops."""
     with user_errors():
         target, speed = parse_target(to), check_speed(speed)
+        check_readable(log)  # before the note below, so a refusal stays one line
         err_console.print(f"replaying {escape(str(log))} to {target} at speed {speed:g}; Ctrl-C stops",
                           soft_wrap=True)
         try:

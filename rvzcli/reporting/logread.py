@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import mmap
 import os
+import re
 import stat
 import struct
 from collections import Counter
@@ -36,8 +37,8 @@ TIMESTAMP_BYTES = 8
 PLAUSIBLE_UNIX_S = (946_684_800.0, 4_102_444_800.0)  # 2000-01-01 .. 2100-01-01
 MAX_STEP_S = 86_400.0  # a record stamped more than a day from its neighbour is not timing
 REANCHOR_RECORDS = 3  # this many consecutive records agreeing with each other start a new time line
-_MAGIC = (0xFD, 0xFE)  # MAVLink 2, MAVLink 1
 _SIGNED = 0x01
+_CANDIDATE = re.compile(rb"\xfd.[\x00\x01]|\xfe", re.DOTALL)  # MAVLink 2 (valid flags), MAVLink 1
 
 
 class TlogError(RvzError):
@@ -142,7 +143,7 @@ def mavutil_state(mavlink2: bool, dialect: str) -> Iterator[None]:
         mavutil.mavlink, mavutil.current_dialect = saved_module, saved_dialect
 
 
-def _check_readable(path: Path) -> int:
+def check_readable(path: Path) -> int:
     """The size of `path` if it is a regular file that can be opened; TlogError otherwise (a FIFO or
     a device is refused before it is opened, so reading never blocks)."""
     try:
@@ -216,7 +217,6 @@ class _Resync:
         self.dialect = dialect
         self._file = path.open("rb")
         self.data: mmap.mmap | bytes = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
-        self._next = dict.fromkeys(_MAGIC, -1)
 
     def close(self) -> None:
         if isinstance(self.data, mmap.mmap):
@@ -224,14 +224,10 @@ class _Resync:
         self._file.close()
 
     def _next_magic(self, start: int) -> int:
-        """The first magic byte at or after `start`, -1 if none (each byte's last find is kept, and
-        "none left" is remembered as the file size, so no stretch is searched twice)."""
-        for magic, cached in self._next.items():
-            if cached < start:
-                found = self.data.find(bytes((magic,)), start)
-                self._next[magic] = self.size if found < 0 else found
-        nearest = min(self._next.values())
-        return -1 if nearest >= self.size else nearest
+        """The first possible packet start at or after `start` (-1: none): a MAVLink 1 magic byte, or
+        a MAVLink 2 one followed by valid incompat flags (searched in C, not byte by byte)."""
+        match = _CANDIDATE.search(self.data, start)
+        return -1 if match is None else match.start()
 
     def next_record(self, start: int) -> int:
         """The first record start >= `start` that holds a whole, CRC-valid packet; the file size if none."""
@@ -267,7 +263,7 @@ class TlogReader:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.account = ReadAccount(path, _check_readable(path))
+        self.account = ReadAccount(path, check_readable(path))
 
     def messages(self) -> Iterator[Any]:
         account = self.account
