@@ -7,10 +7,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Annotated
 
+import click
 import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from typer import rich_utils as typer_rich_utils
 
 from rvzcli.core.errors import RvzError
 
@@ -37,6 +39,18 @@ def _one_line_warning(message: Warning | str, category: type[Warning], *_args: o
 
 
 warnings.showwarning = _one_line_warning  # type: ignore[assignment]
+
+
+def one_line_usage_error(error: click.ClickException) -> None:
+    """A usage error found by typer/click (a value that is not a number, a missing argument, an
+    unknown option) as one line, like rvz's own errors, instead of a framed panel."""
+    ctx = getattr(error, "ctx", None)
+    hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+    message = " ".join(error.format_message().split())
+    err_console.print(f"[bold red]error:[/] {escape(message)}{escape(hint)}", soft_wrap=True)
+
+
+typer_rich_utils.rich_format_error = one_line_usage_error  # typer calls it for every click usage error
 
 
 @contextmanager

@@ -13,6 +13,7 @@ import itertools
 import os
 import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
@@ -181,6 +182,7 @@ def output_directory(target: Path, force: bool, kind: str = "run",
     existed = target.exists()
     if replacing:
         work = Path(tempfile.mkdtemp(prefix=f".{target.name}.rvz-new-", dir=target.parent))
+        os.chmod(work, stat.S_IMODE(target.stat().st_mode))  # as the old one, not mkdtemp's 0700
         _mark(work, kind)
     else:
         work = claim_directory(target, force, kind)
