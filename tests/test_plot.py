@@ -194,7 +194,8 @@ def test_plot_command_writes_every_figure_in_the_format_asked(tmp_path, written_
     out = tmp_path / "figures"
     result = plot(str(written_run(1, "consensus", DURATION_S)), "--out", str(out), "--format", "svg")
     assert result.exit_code == 0, result.output
-    files = sorted(out.iterdir())
+    files = sorted(p for p in out.iterdir() if p.name != ".rvz-run")  # rvz created the directory: marked
+    assert (out / ".rvz-run").is_file()
     assert [p.name for p in files] == sorted(f"{name}.svg" for name in FIGURES)
     for path in files:
         data = path.read_bytes()
@@ -216,7 +217,7 @@ def test_plot_of_a_bare_tlog_draws_without_obstacles_and_says_so(tmp_path, writt
     result = plot(str(tlog))
     assert result.exit_code == 0
     assert "no experiment.toml beside the tlog" in " ".join(result.output.split())
-    written = sorted((tmp_path / "plots").iterdir())
+    written = sorted(p for p in (tmp_path / "plots").iterdir() if p.name != ".rvz-run")
     assert [p.name for p in written] == sorted(f"{n}.png" for n in FIGURES)
     assert all(p.read_bytes().startswith(MAGIC[PlotFormat.PNG]) and p.stat().st_size > 10_000 for p in written)
 

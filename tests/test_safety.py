@@ -456,3 +456,14 @@ def test_case7_a_utf8_file_with_a_byte_order_mark_loads(tmp_path, experiment_fil
     path = tmp_path / "bom.toml"
     path.write_bytes(b"\xef\xbb\xbf" + experiment_file.read_bytes())
     assert load_experiment(path) == load_experiment(experiment_file)
+
+
+def test_plot_never_overwrites_a_figure_it_did_not_write(tmp_path, short_tlog):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "distance.png").write_bytes(b"the user's own figure")
+    assert_one_line_error(invoke("plot", str(short_tlog), "--out", str(mine)), "distance.png", "did not write")
+    assert (mine / "distance.png").read_bytes() == b"the user's own figure"
+    fresh = tmp_path / "fresh"
+    assert invoke("plot", str(short_tlog), "--out", str(fresh)).exit_code == 0
+    assert invoke("plot", str(short_tlog), "--out", str(fresh)).exit_code == 0  # its own figures: replaced

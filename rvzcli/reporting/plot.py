@@ -29,6 +29,7 @@ from rvzcli.core.errors import RvzError
 from rvzcli.reporting.logread import tlog_of
 from rvzcli.reporting.series import RunSeries, Setpoints, extract_series
 from rvzcli.studies.compare import CONTROLLERS, Comparison, run_directory
+from rvzcli.studies.runs import is_marked, mark_directory
 
 UAV_COLOUR, UGV_COLOUR = "tab:blue", "tab:orange"
 CONTROLLER_STYLE = {"joint": ("tab:red", "-"), "consensus": ("tab:green", "--")}
@@ -316,11 +317,30 @@ def save_figure(fig: Figure, path: Path, fmt: PlotFormat) -> Path:
     return path
 
 
-def write_figures(runs: Sequence[LoadedRun], out_dir: Path, fmt: PlotFormat, prefix: str = "") -> list[Path]:
+def _claim_plot_directory(out_dir: Path, files: Sequence[str]) -> None:
+    """Figures may replace only figures rvz wrote: in a directory rvz marked (a run's or comparison's,
+    whose plots/ it is, or one it created for --out). A new directory is created and marked; in any
+    other directory a file of the same name is refused in one line."""
+    if out_dir.is_symlink():
+        raise PlotError(f"{out_dir}: is a symbolic link; name a real directory for the figures")
+    if out_dir.is_dir():
+        if is_marked(out_dir) or is_marked(out_dir.parent):
+            return
+        in_the_way = [name for name in files if (out_dir / name).exists()]
+        if in_the_way:
+            raise PlotError(f"{out_dir}: already holds {in_the_way[0]}, which rvz did not write; choose "
+                            "another --out")
+        return
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        out_dir.mkdir(parents=True)
+        if not is_marked(out_dir.parent):
+            mark_directory(out_dir, "plots")
     except OSError as exc:
         raise PlotError(f"{out_dir}: cannot create the plot directory: {exc.strerror}") from None
+
+
+def write_figures(runs: Sequence[LoadedRun], out_dir: Path, fmt: PlotFormat, prefix: str = "") -> list[Path]:
+    _claim_plot_directory(out_dir, [f"{prefix}{name}.{fmt.value}" for name in FIGURES])
     written = []
     for name in FIGURES:
         fig = DRAW[name](runs)

@@ -81,7 +81,8 @@ def is_marked(path: Path) -> bool:
         return False
 
 
-def _mark(path: Path, kind: str) -> None:
+def mark_directory(path: Path, kind: str) -> None:
+    """Write rvz's marker into `path` (a directory rvz has just created)."""
     (path / MARKER).write_text(f"rvz {kind} directory, format {MARKER_FORMAT}: written by rvz, which may "
                                "replace it (--force); delete this file to keep rvz from doing so\n",
                                encoding="utf-8")
@@ -136,7 +137,7 @@ def claim_directory(path: Path, force: bool = False, kind: str = "run") -> Path:
         raise RunDirectoryError(f"{path}: already holds a run or results written by rvz; choose another --out")
     try:
         path.mkdir(parents=True, exist_ok=True)
-        _mark(path, kind)
+        mark_directory(path, kind)
     except OSError as exc:
         raise RunDirectoryError(f"{path}: cannot create the run directory: {exc.strerror}") from None
     return path
@@ -150,7 +151,7 @@ def make_inner_directory(path: Path, kind: str = "run") -> Path:
             raise RunDirectoryError(f"{path}: in the way and not written by rvz (it holds {_entries(path)})")
         shutil.rmtree(path)
     path.mkdir(parents=True)
-    _mark(path, kind)
+    mark_directory(path, kind)
     return path
 
 
@@ -183,7 +184,7 @@ def output_directory(target: Path, force: bool, kind: str = "run",
     if replacing:
         work = Path(tempfile.mkdtemp(prefix=f".{target.name}.rvz-new-", dir=target.parent))
         os.chmod(work, stat.S_IMODE(target.stat().st_mode))  # as the old one, not mkdtemp's 0700
-        _mark(work, kind)
+        mark_directory(work, kind)
     else:
         work = claim_directory(target, force, kind)
     try:
