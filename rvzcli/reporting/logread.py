@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import mmap
 import os
-import re
 import stat
 import struct
 from collections import Counter
@@ -25,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from fastcrc.crc16 import mcrf4xx
 from pymavlink import mavutil
 
@@ -38,7 +38,6 @@ PLAUSIBLE_UNIX_S = (946_684_800.0, 4_102_444_800.0)  # 2000-01-01 .. 2100-01-01
 MAX_STEP_S = 86_400.0  # a record stamped more than a day from its neighbour is not timing
 REANCHOR_RECORDS = 3  # this many consecutive records agreeing with each other start a new time line
 _SIGNED = 0x01
-_CANDIDATE = re.compile(rb"\xfd.[\x00\x01]|\xfe", re.DOTALL)  # MAVLink 2 (valid flags), MAVLink 1
 
 
 class TlogError(RvzError):
@@ -209,34 +208,59 @@ def plausible_time(msg: Any) -> bool:
 
 class _Resync:
     """After garbage, where the next record may start: the next place whose byte 8 is a MAVLink
-    magic byte and whose header and CRC make a whole packet of a known message. Searching with
-    `bytes.find` over a memory map keeps garbage about as cheap to read as records."""
+    magic byte and whose header (flags, a known message id, a length it allows) and CRC make a whole
+    packet. The headers are screened with numpy over a memory map, a growing window at a time, and
+    only the survivors get a CRC check in Python: garbage costs about what records cost."""
+
+    FIRST_WINDOW = 4096
+    LAST_WINDOW = 1 << 20
 
     def __init__(self, path: Path, size: int, dialect: Any) -> None:
         self.size = size
         self.dialect = dialect
         self._file = path.open("rb")
         self.data: mmap.mmap | bytes = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+        self.array = np.frombuffer(self.data, dtype=np.uint8)
+        ids = sorted(dialect.mavlink_map)
+        self._ids = np.array(ids, dtype=np.int64)
+        self._max_length = np.array([dialect.mavlink_map[i].unpacker.size for i in ids], dtype=np.int64)
+        self._max_length_v1 = np.full(256, -1, dtype=np.int64)
+        small = self._ids < 256
+        self._max_length_v1[self._ids[small]] = self._max_length[small]
 
     def close(self) -> None:
+        del self.array  # the memory map cannot close while numpy holds a view of it
         if isinstance(self.data, mmap.mmap):
             self.data.close()
         self._file.close()
 
-    def _next_magic(self, start: int) -> int:
-        """The first possible packet start at or after `start` (-1: none): a MAVLink 1 magic byte, or
-        a MAVLink 2 one followed by valid incompat flags (searched in C, not byte by byte)."""
-        match = _CANDIDATE.search(self.data, start)
-        return -1 if match is None else match.start()
-
     def next_record(self, start: int) -> int:
         """The first record start >= `start` that holds a whole, CRC-valid packet; the file size if none."""
-        position = start + TIMESTAMP_BYTES
-        while (magic_at := self._next_magic(position)) >= 0:
-            if self._valid_packet(magic_at):
-                return magic_at - TIMESTAMP_BYTES
-            position = magic_at + 1
+        position, window = start + TIMESTAMP_BYTES, self.FIRST_WINDOW
+        while position < self.size:
+            stop = min(position + window, self.size)
+            for magic_at in self._screened(position, stop):
+                if self._valid_packet(int(magic_at)):
+                    return int(magic_at) - TIMESTAMP_BYTES
+            position, window = stop, min(2 * window, self.LAST_WINDOW)
         return self.size
+
+    def _screened(self, lo: int, hi: int) -> np.ndarray:
+        """Positions in [lo, hi) where a packet header of a known message can start."""
+        segment = np.concatenate((self.array[lo:min(hi + 10, self.size)], np.zeros(10, dtype=np.uint8)))
+        head = segment[:hi - lo]
+        at = np.flatnonzero((head == 0xFD) | (head == 0xFE))
+        if at.size == 0:
+            return at
+        length = segment[at + 1].astype(np.int64)
+        v2 = segment[at] == 0xFD
+        msg_id = np.where(v2, segment[at + 7].astype(np.int64) | segment[at + 8].astype(np.int64) << 8
+                          | segment[at + 9].astype(np.int64) << 16, segment[at + 5].astype(np.int64))
+        index = np.clip(np.searchsorted(self._ids, msg_id), 0, len(self._ids) - 1)
+        max_v2 = np.where(self._ids[index] == msg_id, self._max_length[index], -1)
+        max_v1 = self._max_length_v1[np.clip(msg_id, 0, 255)]
+        ok = np.where(v2, ((segment[at + 2] & ~np.uint8(_SIGNED)) == 0) & (length <= max_v2), length <= max_v1)
+        return at[ok] + lo
 
     def _valid_packet(self, i: int) -> bool:
         data, mav = self.data, self.dialect
