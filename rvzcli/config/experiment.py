@@ -245,9 +245,12 @@ def _error(source: str, label: str, key: str | None, message: str) -> Experiment
 
 
 def read_experiment_text(path: Path) -> str:
-    """An experiment file's text; a missing or unreadable file is one ExperimentError line."""
+    """An experiment file's text (UTF-8, a byte-order mark allowed); a missing, unreadable or
+    non-regular file (a FIFO, a device) is one ExperimentError line."""
     try:
-        return path.read_text(encoding="utf-8")
+        if path.exists() and not path.is_file():
+            raise ExperimentError(f"{path}: not a regular file")
+        return path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ExperimentError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -337,6 +340,9 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
     sim, link = _read_single(data, "sim", source), _read_single(data, "link", source)
     _check_link(link, sim, source)
     rendezvous = _read_single(data, "rendezvous", source)
+    if rendezvous.point_m[2] != 0.0:  # the UGV drives on z = 0 and the UAV lands on it: p_r is a ground point
+        raise ExperimentError(f"{source}: [rendezvous] point_m: z must be 0 (p_r is where the UGV meets the UAV "
+                              f"on the ground), got {rendezvous.point_m[2]:g}")
     uavs, ugvs = _read_vehicles(data, rendezvous.point_m, source)
     obstacles = [Obstacle(**values) for _, values in _read_section(data, "obstacles", source)]
     _check_obstacles(obstacles, uavs, ugvs, source)
