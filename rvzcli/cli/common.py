@@ -7,15 +7,17 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Annotated
 
+import click
 import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from typer import rich_utils as typer_rich_utils
 
 from rvzcli.core.errors import RvzError
 
-console = Console(highlight=False)
-err_console = Console(stderr=True, highlight=False)
+console = Console(highlight=False, emoji=False)  # ":smile:" in a path is printed as written
+err_console = Console(stderr=True, highlight=False, emoji=False)
 
 # Options several commands share, spelt and explained once.
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
@@ -39,6 +41,18 @@ def _one_line_warning(message: Warning | str, category: type[Warning], *_args: o
 warnings.showwarning = _one_line_warning  # type: ignore[assignment]
 
 
+def one_line_usage_error(error: click.ClickException) -> None:
+    """A usage error found by typer/click (a value that is not a number, a missing argument, an
+    unknown option) as one line, like rvz's own errors, instead of a framed panel."""
+    ctx = getattr(error, "ctx", None)
+    hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
+    message = " ".join(error.format_message().split())
+    err_console.print(f"[bold red]error:[/] {escape(message)}{escape(hint)}", soft_wrap=True)
+
+
+typer_rich_utils.rich_format_error = one_line_usage_error  # typer calls it for every click usage error
+
+
 @contextmanager
 def user_errors() -> Iterator[None]:
     """Turn rvz's own errors and Ctrl-C into one line on stderr and an exit code."""
@@ -47,7 +61,12 @@ def user_errors() -> Iterator[None]:
     except RvzError as exc:
         raise fail(str(exc)) from None
     except KeyboardInterrupt:
-        raise fail("interrupted; the run directory is marked INCOMPLETE", EXIT_INTERRUPTED) from None
+        raise fail("interrupted; what was written is marked INCOMPLETE", EXIT_INTERRUPTED) from None
+
+
+def warn_line(message: str) -> None:
+    """One warning line on stderr (markup in `message` is shown as written)."""
+    err_console.print(f"[yellow]warning:[/] {escape(message)}", soft_wrap=True)
 
 
 def progress_bar(quiet: bool) -> Progress:

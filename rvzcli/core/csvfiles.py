@@ -40,10 +40,15 @@ def to_csv_text(frame: pd.DataFrame, *, index: bool = False, header: bool = True
 
 def write_csv(frame: pd.DataFrame, path: Path, *, index: bool = False,
               blank_missing: Collection[str] = ()) -> None:
-    """Write `frame` to `path` atomically (a `.part` file beside it, then renamed over it)."""
+    """Write `frame` to `path` atomically (a `.part` file beside it, then renamed over it); an
+    interruption removes the part file."""
     tmp = path.with_name(path.name + ".part")
-    tmp.write_text(to_csv_text(frame, index=index, blank_missing=blank_missing), encoding="utf-8", newline="")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(to_csv_text(frame, index=index, blank_missing=blank_missing), encoding="utf-8", newline="")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def append_csv_row(path: Path, row: Sequence[Any]) -> None:

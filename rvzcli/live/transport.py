@@ -13,14 +13,17 @@ Two uses, one transport (plugged into `sim.simulate` as its `Transport`):
   misses its tick is applied at the next one and counted late. A vehicle whose setpoints stop holds
   after `[link] lost_link_timeout_s` (rvzcli.onboard.failsafe).
 
-Everything that crosses the UDP link in either direction goes into the run's tlog, stamped with the
-simulated time it was handled at. Nothing here runs, or changes a byte, when no --link is given.
+Every packet that crosses the UDP link in either direction goes into the run's tlog, stamped with the
+simulated time it was handled at; of what is received, only whole, CRC-checked packets of known
+messages (`TlogIntake`): garbage is counted by reason and never written, so it cannot make a
+neighbouring packet unreadable in the log. Nothing here runs, or changes a byte, when no --link is given.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
@@ -37,7 +40,7 @@ from rvzcli.engine.results import VehicleStats, vehicle_stats
 from rvzcli.engine.world import VEHICLE_COMPONENT
 from rvzcli.link.signing import SignatureCheck
 from rvzcli.live.services import VehicleServices
-from rvzcli.live.udp import Direction, Framer, Peer, UdpPort, is_unknown
+from rvzcli.live.udp import Direction, Framed, Framer, Peer, UdpPort, is_unknown
 from rvzcli.onboard.state import REFUSAL_REASONS, VehicleInts
 
 FIRST_ANSWER_RESEND_S = 1.0  # lock-step, until a controller first answers: resend the tick's telemetry
@@ -77,6 +80,41 @@ def message_id(packet: bytes) -> int:
     return packet[5]
 
 
+INTAKE_REASONS = ("empty datagram", "not MAVLink", "bad CRC or cut short", "unknown message id",
+                  "invalid incompat flags")
+
+
+class TlogIntake:
+    """Decides whether a piece of a received datagram may enter the tlog: only a whole packet whose
+    CRC was checked (a message id the dialect knows) with valid MAVLink 2 flags. Everything else is
+    counted by reason (`refused`)."""
+
+    def __init__(self) -> None:
+        self.refused: Counter[str] = Counter()
+
+    def admit(self, piece: Framed) -> bool:
+        reason = self.reason(piece)
+        if reason is not None:
+            self.refused[reason] += 1
+        return reason is None
+
+    def empty_datagram(self) -> None:
+        self.refused["empty datagram"] += 1
+
+    @staticmethod
+    def reason(piece: Framed) -> str | None:
+        """Why `piece` may not be logged, or None if it may."""
+        data = piece.data
+        if piece.message is None:
+            magic = data[0] in (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
+            return "bad CRC or cut short" if magic else "not MAVLink"
+        if is_unknown(piece.message):
+            return "unknown message id"
+        if data[0] == mavlink2.PROTOCOL_MARKER_V2 and data[2] & ~mavlink2.MAVLINK_IFLAG_SIGNED:
+            return "invalid incompat flags"
+        return None
+
+
 class EngineVehicleLink:
     """One engine vehicle as its live services see it: pymavlink packs their answers, with the
     sequence numbers the engine keeps for the vehicle, so a ground station sees one numbered stream."""
@@ -114,6 +152,7 @@ class LiveTransport:
         self.framer = Framer()
         self.run: EngineRun | None = None
         self.links: dict[int, EngineVehicleLink] = {}  # by system id
+        self.intake = TlogIntake()
         self.services: dict[int, VehicleServices] = {}
         self.signature_check: SignatureCheck | None = None
         self._pending: list[tuple[bytes, Peer]] = []
@@ -233,19 +272,22 @@ class LiveTransport:
 
     def _take_in(self, datagrams: list[tuple[bytes, Peer]]) -> None:
         for data, peer in datagrams:
+            if not data:
+                self.intake.empty_datagram()
             for piece in self.framer.split(data):
                 if piece.message is None:
                     self.malformed += 1
-                else:
+                    self.intake.admit(piece)
+                elif is_unknown(piece.message):
+                    self.packets_in += 1
+                    self.unknown_messages += 1
+                    self.intake.admit(piece)
+                elif self.intake.admit(piece):
                     self._handle(piece.data, piece.message, peer)
 
     def _handle(self, packet: bytes, message: mavlink2.MAVLink_message, peer: Peer) -> None:
         assert self.run is not None
         self.packets_in += 1
-        if is_unknown(message):
-            self.unknown_messages += 1
-            self.run.log(packet, self._k)
-            return
         self.peer_systems.add(message.get_srcSystem())
         if message.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
             self._setpoint(packet, message)
@@ -306,7 +348,9 @@ class LiveTransport:
             ("link_malformed", self.malformed, "", "received bytes that were not a whole packet with a valid CRC "
              "(each run of them counted once)"),
             ("link_unknown_messages", self.unknown_messages, "", "received packets of message ids outside "
-             "the common dialect (logged, not read)"),
+             "the common dialect (their CRC cannot be checked: counted, not logged, not read)"),
+            *((f"link_not_logged_{_slug(reason)}", self.intake.refused[reason], "",
+               f"received pieces kept out of run.tlog: {reason}") for reason in INTAKE_REASONS),
             ("setpoints_to_unknown_system", self._unknown_target(), "",
              "SET_POSITION_TARGET_LOCAL_NED addressed to a system id that is not a vehicle"),
         ]

@@ -13,7 +13,10 @@ nothing else in the process notices. (rvz's own link imports the v2 dialect modu
 
 from __future__ import annotations
 
+import mmap
 import os
+import stat
+import struct
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -21,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from fastcrc.crc16 import mcrf4xx
 from pymavlink import mavutil
 
 from rvzcli.core.errors import RvzError
@@ -29,7 +34,10 @@ DIALECT = "all"  # every message definition pymavlink ships, so any vehicle's lo
 TIMESTAMP_BYTES = 8
 # A tlog stamps records with microseconds since the Unix epoch; outside these years a "timestamp"
 # is more likely 8 bytes of something else.
-PLAUSIBLE_UNIX_S = (315_532_800.0, 4_102_444_800.0)  # 1980-01-01 .. 2100-01-01
+PLAUSIBLE_UNIX_S = (946_684_800.0, 4_102_444_800.0)  # 2000-01-01 .. 2100-01-01
+MAX_STEP_S = 86_400.0  # a record stamped more than a day from its neighbour is not timing
+REANCHOR_RECORDS = 3  # this many consecutive records agreeing with each other start a new time line
+_SIGNED = 0x01
 
 
 class TlogError(RvzError):
@@ -40,6 +48,13 @@ class TlogError(RvzError):
 class SkippedBytes:
     offset: int
     length: int
+
+
+@dataclass(frozen=True, slots=True)
+class ImplausibleStamp:
+    offset: int  # the record's first byte
+    stamp_s: float  # what its 8 bytes say, in Unix seconds
+    reason: str
 
 
 @dataclass(slots=True)
@@ -53,13 +68,15 @@ class ReadAccount:
     skipped: list[SkippedBytes] = field(default_factory=list)  # stretches between records
     truncated_bytes: int = 0  # after the last whole record: an unfinished one
     unknown_ids: Counter[int] = field(default_factory=Counter)  # ids the dialect lacks (no CRC check)
-    implausible_timestamps: int = 0
-    out_of_order_timestamps: int = 0
+    implausible: list[ImplausibleStamp] = field(default_factory=list)  # skipped for timing
+    timed: int = 0  # records whose timestamp is plausible (`StampJudge`)
     finished: bool = False  # the whole file was read
 
     @property
     def usable(self) -> bool:
-        return self.messages > 0
+        """At least one record decoded and carries a plausible timestamp (random bytes before a
+        packet, as in a raw capture, are not a tlog's timestamp)."""
+        return self.timed > 0
 
     @property
     def skipped_bytes(self) -> int:
@@ -71,7 +88,8 @@ class ReadAccount:
         if self.size_bytes == 0:
             return ["the file is empty (0 bytes)"]
         if not self.usable:
-            out.append(f"no MAVLink record found in {self.size_bytes} bytes: this is not a tlog "
+            which = " with a plausible timestamp" if self.messages else ""
+            out.append(f"no MAVLink record found{which} in {self.size_bytes} bytes: this is not a tlog "
                        "(8-byte big-endian microsecond timestamp + MAVLink packet, repeated)")
         if self.skipped and self.usable:
             first = self.skipped[0]
@@ -86,10 +104,10 @@ class ReadAccount:
             out.append(f"{sum(self.unknown_ids.values())} packet(s) with message ids the '{DIALECT}' "
                        f"dialect does not define ({ids}) were not counted: their CRC cannot be checked "
                        "(bytes that look like a packet, or a private dialect)")
-        if self.implausible_timestamps:
-            out.append(f"{self.implausible_timestamps} record(s) carry timestamps outside 1980-2100")
-        if self.out_of_order_timestamps:
-            out.append(f"{self.out_of_order_timestamps} record(s) are stamped earlier than the record before")
+        if self.implausible:
+            first = self.implausible[0]
+            out.append(f"{len(self.implausible)} record(s) carry implausible timestamps, not used for timing "
+                       f"(first at byte {first.offset}: {first.reason})")
         return out
 
     def summary(self) -> str:
@@ -124,18 +142,143 @@ def mavutil_state(mavlink2: bool, dialect: str) -> Iterator[None]:
         mavutil.mavlink, mavutil.current_dialect = saved_module, saved_dialect
 
 
-def _check_readable(path: Path) -> int:
+def check_readable(path: Path) -> int:
+    """The size of `path` if it is a regular file that can be opened; TlogError otherwise (a FIFO or
+    a device is refused before it is opened, so reading never blocks)."""
     try:
-        if path.is_dir():
+        info = path.stat()
+        if stat.S_ISDIR(info.st_mode):
             raise TlogError(f"{path}: is a directory, not a tlog")
-        size = path.stat().st_size
+        if not stat.S_ISREG(info.st_mode):
+            raise TlogError(f"{path}: not a regular file (a pipe, socket or device); rvz reads tlogs from files")
         with path.open("rb"):
             pass
     except FileNotFoundError:
         raise TlogError(f"{path}: no such file") from None
     except OSError as exc:
         raise TlogError(f"{path}: cannot read: {exc.strerror}") from None
-    return size
+    return info.st_size
+
+
+class StampJudge:
+    """Which record timestamps are timing: from 2000 to 2100, and at most a day after the previous
+    timing record (never earlier). Before any is known, a stamp is timing if the next record's is
+    0 to 1 day after it. REANCHOR_RECORDS consecutive non-timing stamps that agree with each other
+    start a new time line (a log that really jumps)."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+        self._run: list[float] = []
+
+    def judge(self, stamp: float, next_stamp: float | None) -> str | None:
+        """None if `stamp` is timing, else why not."""
+        reason = self._reason(stamp, next_stamp)
+        if reason is None:
+            self.last, self._run = stamp, []
+            return None
+        if PLAUSIBLE_UNIX_S[0] <= stamp <= PLAUSIBLE_UNIX_S[1]:
+            agrees = bool(self._run) and 0.0 <= stamp - self._run[-1] <= MAX_STEP_S
+            self._run = [*self._run, stamp] if agrees else [stamp]
+            if len(self._run) >= REANCHOR_RECORDS:
+                self.last, self._run = stamp, []
+        return reason
+
+    def _reason(self, stamp: float, next_stamp: float | None) -> str | None:
+        if not PLAUSIBLE_UNIX_S[0] <= stamp <= PLAUSIBLE_UNIX_S[1]:
+            return f"{_stamp_text(stamp)} is outside 2000-2100"
+        if self.last is None:
+            if next_stamp is None or 0.0 <= next_stamp - stamp <= MAX_STEP_S:
+                return None
+            return f"{_stamp_text(stamp)} is more than a day from the next record's"
+        if stamp < self.last:
+            return f"{_stamp_text(stamp)} goes back {self.last - stamp:.6g} s"
+        if stamp - self.last > MAX_STEP_S:
+            return f"{_stamp_text(stamp)} jumps {stamp - self.last:.6g} s ahead"
+        return None
+
+
+def _stamp_text(stamp: float) -> str:
+    return f"stamp {stamp:.6g} s"
+
+
+def plausible_time(msg: Any) -> bool:
+    """Whether a message from `TlogReader.messages` carries a timing stamp (see `StampJudge`)."""
+    return bool(getattr(msg, "_rvz_time_ok", True))
+
+
+class _Resync:
+    """After garbage, where the next record may start: the next place whose byte 8 is a MAVLink
+    magic byte and whose header (flags, a known message id, a length it allows) and CRC make a whole
+    packet. The headers are screened with numpy over a memory map, a growing window at a time, and
+    only the survivors get a CRC check in Python: garbage costs about what records cost."""
+
+    FIRST_WINDOW = 4096
+    LAST_WINDOW = 1 << 20
+
+    def __init__(self, path: Path, size: int, dialect: Any) -> None:
+        self.size = size
+        self.dialect = dialect
+        self._file = path.open("rb")
+        self.data: mmap.mmap | bytes = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+        self.array = np.frombuffer(self.data, dtype=np.uint8)
+        ids = sorted(dialect.mavlink_map)
+        self._ids = np.array(ids, dtype=np.int64)
+        self._max_length = np.array([dialect.mavlink_map[i].unpacker.size for i in ids], dtype=np.int64)
+        self._max_length_v1 = np.full(256, -1, dtype=np.int64)
+        small = self._ids < 256
+        self._max_length_v1[self._ids[small]] = self._max_length[small]
+
+    def close(self) -> None:
+        del self.array  # the memory map cannot close while numpy holds a view of it
+        if isinstance(self.data, mmap.mmap):
+            self.data.close()
+        self._file.close()
+
+    def next_record(self, start: int) -> int:
+        """The first record start >= `start` that holds a whole, CRC-valid packet; the file size if none."""
+        position, window = start + TIMESTAMP_BYTES, self.FIRST_WINDOW
+        while position < self.size:
+            stop = min(position + window, self.size)
+            for magic_at in self._screened(position, stop):
+                if self._valid_packet(int(magic_at)):
+                    return int(magic_at) - TIMESTAMP_BYTES
+            position, window = stop, min(2 * window, self.LAST_WINDOW)
+        return self.size
+
+    def _screened(self, lo: int, hi: int) -> np.ndarray:
+        """Positions in [lo, hi) where a packet header of a known message can start."""
+        segment = np.concatenate((self.array[lo:min(hi + 10, self.size)], np.zeros(10, dtype=np.uint8)))
+        head = segment[:hi - lo]
+        at = np.flatnonzero((head == 0xFD) | (head == 0xFE))
+        if at.size == 0:
+            return at
+        length = segment[at + 1].astype(np.int64)
+        v2 = segment[at] == 0xFD
+        msg_id = np.where(v2, segment[at + 7].astype(np.int64) | segment[at + 8].astype(np.int64) << 8
+                          | segment[at + 9].astype(np.int64) << 16, segment[at + 5].astype(np.int64))
+        index = np.clip(np.searchsorted(self._ids, msg_id), 0, len(self._ids) - 1)
+        max_v2 = np.where(self._ids[index] == msg_id, self._max_length[index], -1)
+        max_v1 = self._max_length_v1[np.clip(msg_id, 0, 255)]
+        ok = np.where(v2, ((segment[at + 2] & ~np.uint8(_SIGNED)) == 0) & (length <= max_v2), length <= max_v1)
+        return at[ok] + lo
+
+    def _valid_packet(self, i: int) -> bool:
+        data, mav = self.data, self.dialect
+        if data[i] == 0xFD:
+            if i + 10 > self.size or data[i + 2] & ~_SIGNED:
+                return False
+            length, msg_id, header = data[i + 1], int.from_bytes(data[i + 7:i + 10], "little"), 10
+            total = header + length + 2 + (13 if data[i + 2] & _SIGNED else 0)
+        else:
+            if i + 6 > self.size:
+                return False
+            length, msg_id, header = data[i + 1], data[i + 5], 6
+            total = header + length + 2
+        kind = mav.mavlink_map.get(msg_id)
+        if kind is None or i + total > self.size or length > kind.unpacker.size:
+            return False
+        crc = mcrf4xx(bytes(data[i + 1:i + header + length]) + bytes((kind.crc_extra,)))
+        return crc == int.from_bytes(data[i + header + length:i + header + length + 2], "little")
 
 
 class TlogReader:
@@ -144,30 +287,45 @@ class TlogReader:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.account = ReadAccount(path, _check_readable(path))
+        self.account = ReadAccount(path, check_readable(path))
 
     def messages(self) -> Iterator[Any]:
         account = self.account
         with mavutil_reading_state():
             log = mavutil.mavlogfile(str(self.path), robust_parsing=True)
+            log.scan_timestamp = lambda tbuf: struct.unpack(">Q", tbuf)[0] * 1.0e-6  # resync is ours
+            resync = _Resync(self.path, account.size_bytes, mavutil.mavlink)
             try:
-                yield from self._records(log, account)
+                yield from self._judged(self._records(log, account, resync), account)
             finally:
+                resync.close()
                 log.close()
 
     @staticmethod
-    def _records(log: Any, account: ReadAccount) -> Iterator[Any]:
+    def _judged(records: Iterator[tuple[Any, int]], account: ReadAccount) -> Iterator[Any]:
+        """Each message with `_rvz_time_ok` set (one record of look-ahead), implausible stamps noted."""
+        judge = StampJudge()
+        held: tuple[Any, int] | None = None
+        for record in records:
+            if held is not None:
+                yield _settle(judge, held, record[0]._timestamp, account)
+            held = record
+        if held is not None:
+            yield _settle(judge, held, None, account)
+
+    @staticmethod
+    def _records(log: Any, account: ReadAccount, resync: _Resync) -> Iterator[tuple[Any, int]]:
         previous_end = 0
-        last_stamp = None
         while True:
+            attempt = log.f.tell() - log.mav.buf_len()
             msg = log.recv_msg()
             if msg is None:
                 break
             kind = msg.get_type()
-            if kind == "BAD_DATA":
-                continue
-            if kind.startswith("UNKNOWN_"):
-                account.unknown_ids[int(kind.removeprefix("UNKNOWN_"))] += 1
+            if kind == "BAD_DATA" or kind.startswith("UNKNOWN_"):
+                if kind.startswith("UNKNOWN_"):
+                    account.unknown_ids[int(kind.removeprefix("UNKNOWN_"))] += 1
+                _restart(log, resync.next_record(attempt + 1))
                 continue
             end = log.f.tell() - log.mav.buf_len()
             length = len(msg.get_msgbuf()) + TIMESTAMP_BYTES
@@ -177,15 +335,28 @@ class TlogReader:
             previous_end = end
             account.messages += 1
             account.message_bytes += length
-            stamp = msg._timestamp
-            if not PLAUSIBLE_UNIX_S[0] <= stamp <= PLAUSIBLE_UNIX_S[1]:
-                account.implausible_timestamps += 1
-            if last_stamp is not None and stamp < last_stamp:
-                account.out_of_order_timestamps += 1
-            last_stamp = stamp
-            yield msg
+            yield msg, start
         account.truncated_bytes = account.size_bytes - previous_end
         account.finished = True
+
+
+def _settle(judge: StampJudge, record: tuple[Any, int], next_stamp: float | None, account: ReadAccount) -> Any:
+    msg, offset = record
+    reason = judge.judge(msg._timestamp, next_stamp)
+    msg._rvz_time_ok = reason is None
+    account.timed += reason is None
+    if reason is not None:
+        account.implausible.append(ImplausibleStamp(offset, msg._timestamp, reason))
+    return msg
+
+
+def _restart(log: Any, position: int) -> None:
+    """Point mavutil's reader at `position` with an empty parser (the start of a record)."""
+    log.f.seek(position)
+    log.mav.buf = bytearray()
+    log.mav.buf_index = 0
+    log.mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
+    log.mav.have_prefix_error = False
 
 
 def tlog_of(source: Path) -> Path:

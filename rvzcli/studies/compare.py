@@ -13,7 +13,7 @@ from rvzcli.config.scenarios import scenario_path
 from rvzcli.control.choice import ControllerChoice
 from rvzcli.engine.results import RunResult
 from rvzcli.reporting.tables import ComparisonRow, comparison_notes, comparison_rows, write_comparison_csv
-from rvzcli.studies.runs import execute_run
+from rvzcli.studies.runs import execute_run, make_inner_directory
 
 CONTROLLERS = (ControllerChoice.JOINT, ControllerChoice.CONSENSUS)
 
@@ -36,7 +36,7 @@ def run_comparison(scenarios: Sequence[int], out_dir: Path, bar: Progress | None
     for s, exp in experiments.items():
         for controller in CONTROLLERS:
             run_dir = run_directory(out_dir, s, controller.value)
-            run_dir.mkdir()
+            make_inner_directory(run_dir)
             task = None
             if bar is not None:
                 task = bar.add_task(f"scenario {s} / {controller.value}", total=exp.sim.duration_s,
