@@ -168,7 +168,8 @@ def layout(message_class: type[mavlink2.MAVLink_message]) -> MessageLayout:
     n_values = sum(counts.values())
     header = np.array([message_class.id, message_class.crc_extra, offset, n_values], np.int64)
     return MessageLayout(name=message_class.msgname, msgid=int(message_class.id),
-                         crc_extra=int(message_class.crc_extra), payload_length=offset, n_values=n_values, header=header,
+                         crc_extra=int(message_class.crc_extra), payload_length=offset,
+                         n_values=n_values, header=header,
                          table=np.array(rows, np.int64).reshape(-1, 4), field_names=tuple(names),
                          first_values=tuple(first_value[name] for name in names))
 
