@@ -64,13 +64,7 @@ class WireType(IntEnum):
 
 
 STRUCT_CODES = "BbHhIiQqfdc"  # struct's letter for each WireType, indexed by the code
-TYPE_SIZES = np.array([struct.calcsize("<" + code) for code in STRUCT_CODES], np.int64)  # bytes
-_SIGNED = [code in "bhiq" for code in STRUCT_CODES]
-# the integer types' range as floats, [low, limit) (exact: powers of two); unused for float and double
-TYPE_LOW = np.array([-(2.0 ** (8 * size - 1)) if signed else 0.0
-                     for size, signed in zip(TYPE_SIZES.tolist(), _SIGNED, strict=True)])
-TYPE_LIMIT = np.array([2.0 ** (8 * size - 1) if signed else 2.0 ** (8 * size)
-                       for size, signed in zip(TYPE_SIZES.tolist(), _SIGNED, strict=True)])
+STRUCT_SIZES = tuple(struct.calcsize("<" + code) for code in STRUCT_CODES)  # bytes (Python side only)
 
 UINT8, INT8, UINT16, INT16 = int(WireType.UINT8), int(WireType.INT8), int(WireType.UINT16), int(WireType.INT16)
 UINT32, INT32, UINT64, INT64 = int(WireType.UINT32), int(WireType.INT32), int(WireType.UINT64), int(WireType.INT64)
@@ -160,7 +154,7 @@ def layout(message_class: type[mavlink2.MAVLink_message]) -> MessageLayout:
     rows, offset, items = [], 0, []
     for name in wire_names:
         rows.append([first_value[name], offset, int(types[name]), counts[name]])
-        offset += int(TYPE_SIZES[types[name]]) * counts[name]
+        offset += STRUCT_SIZES[types[name]] * counts[name]
         items.append(_struct_item(types[name], counts[name], lengths[name]))
     if "<" + "".join(items) != message_class.unpacker.format or offset != message_class.unpacker.size:
         raise WireLayoutError(f"{message_class.msgname}: derived layout {''.join(items)!r} ({offset} bytes) is not "
@@ -249,135 +243,146 @@ U8, F8, I8, I8_2 = nt.uint8[::1], nt.float64[::1], nt.int64[::1], nt.int64[:, ::
 i8, f8, b1, void = nt.int64, nt.float64, nt.boolean, nt.void
 
 
-def _crc_table() -> np.ndarray:
-    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) one byte at a time, as a table."""
+def _crc_tables() -> tuple[np.ndarray, np.ndarray]:
+    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) tables: one byte at a time (CRC_TABLE), and
+    the second table of "slicing by two": two bytes c = c_low | c_high << 8 xored into the register
+    give CRC_TABLE[c_high] ^ CRC_TABLE2[c_low] (half the dependent table look-ups)."""
     table = np.zeros(256, np.int64)
     for byte in range(256):
         crc = byte
         for _ in range(8):
             crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
         table[byte] = crc
-    return table
+    second = np.array([(int(table[x]) >> 8) ^ int(table[int(table[x]) & 0xFF]) for x in range(256)], np.int64)
+    return table, second
 
 
-CRC_TABLE = _crc_table()
+CRC_TABLE, CRC_TABLE2 = _crc_tables()
 
 
 @njit(i8(U8, i8, i8), cache=True)
 def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
     """MAVLink's checksum of pkt[1:end] (the header after the magic byte, then the payload), then CRC_EXTRA."""
     crc = 0xFFFF
-    for i in range(1, end):
+    i = 1
+    while i + 1 < end:
+        pair = crc ^ (int(pkt[i]) | int(pkt[i + 1]) << 8)
+        crc = CRC_TABLE[(pair >> 8) & 0xFF] ^ CRC_TABLE2[pair & 0xFF]
+        i += 2
+    if i < end:
         crc = (crc >> 8) ^ CRC_TABLE[(crc ^ int(pkt[i])) & 0xFF]
     return (crc >> 8) ^ CRC_TABLE[(crc ^ crc_extra) & 0xFF]
 
 
-@njit(void(U8, i8, i8, i8), cache=True)
-def put_bytes(out: np.ndarray, at: int, bits: int, size: int) -> None:
-    """The low `size` bytes of `bits` (two's complement), little-endian, at out[at:]."""
-    for k in range(size):
-        out[at + k] = (bits >> (8 * k)) & 0xFF
+# Speed notes (the engine encodes and decodes some 80,000 packets a run). The helpers below take and
+# return scalars only, so LLVM inlines them; compiled code indexes no global tuple with a run-time
+# index; table entries are masked to 16 bits, so LLVM knows the indices are not negative and drops
+# numba's wrap-around of negative indices, which otherwise splits every 4-byte store into four; and
+# a float field has its own branch, the common case.
 
-
-@njit(b1(U8, i8, i8, f8), cache=True)
-def put_value(out: np.ndarray, at: int, code: int, x: float) -> bool:
-    """One scalar of type `code` at out[at:], as struct.pack would; False where struct raises."""
+@njit(i8(i8), cache=True)
+def type_size(code: int) -> int:
+    """Bytes of a WireType. The integer codes come in size order, unsigned then signed, so that
+    code >> 1 is log2 of the size and code & 1 the sign (checked against struct at import)."""
     if code == FLOAT:
-        if abs(x) >= FLOAT32_OVERFLOW and not math.isinf(x):
-            return False
-        put_bytes(out, at, float32_bits(x), 4)
-        return True
+        return 4
     if code == DOUBLE:
-        put_bytes(out, at, float64_bits(x), 8)
-        return True
-    if not (x >= TYPE_LOW[code] and x < TYPE_LIMIT[code]) or x != math.floor(x):  # NaN fails both
-        return False
-    if code == UINT64 or code == INT64:  # two exact 32-bit halves: float64 holds no 64-bit integer overflow
-        high = math.floor(x / TWO_32)
-        put_bytes(out, at, int(x - high * TWO_32), 4)
-        put_bytes(out, at + 4, int(high), 4)
-    else:
-        put_bytes(out, at, int(x), TYPE_SIZES[code])
-    return True
+        return 8
+    if code == CHAR:
+        return 1
+    return 1 << (code >> 1)
 
 
-@njit(i8(U8, i8, i8, i8, i8, i8, i8), cache=True)
-def finish_packet(out: np.ndarray, payload_length: int, sysid: int, compid: int, seq: int, msgid: int,
-                  crc_extra: int) -> int:
-    """Header and checksum around the payload at out[10:10 + payload_length], as pymavlink's _pack:
-    trailing zero bytes dropped (one kept), flags 0, no signature. Returns the packet's length."""
-    plen = payload_length
-    while plen > 1 and out[HEADER_LEN + plen - 1] == 0:
-        plen -= 1
-    out[0] = MAGIC_V2
-    out[1] = plen
-    out[2] = 0
-    out[3] = 0
-    out[4] = seq
-    out[5] = sysid
-    out[6] = compid
-    put_bytes(out, 7, msgid, 3)
-    end = HEADER_LEN + plen
-    crc = packet_crc(out, end, crc_extra)
-    out[end] = crc & 0xFF
-    out[end + 1] = crc >> 8
-    return end + CRC_LEN
+if [type_size(code) for code in WireType] != list(STRUCT_SIZES) or STRUCT_CODES[:8] != "BbHhIiQq":
+    raise WireLayoutError("wire.WireType's integer codes are no longer in size order, unsigned then signed")
+
+
+@njit(b1(f8), cache=True)
+def float32_overflows(x: float) -> bool:
+    """struct.pack('<f', x) raises OverflowError: x finite, float32(x) infinite."""
+    magnitude = abs(x)
+    return (magnitude >= FLOAT32_OVERFLOW) & (magnitude != math.inf)
+
+
+@njit(nt.Tuple((b1, i8))(i8, f8), cache=True)
+def wire_bits(code: int, x: float) -> tuple[bool, int]:
+    """(True, the little-endian bits struct.pack writes for x as type `code`) or (False, 0) where
+    struct raises: a finite x that overflows float32, an integer type given a non-finite,
+    non-integral or out-of-range x. 64-bit results may wrap to negative int64 (same bytes)."""
+    if code == FLOAT:
+        return not float32_overflows(x), float32_bits(x)
+    if code == DOUBLE:
+        return True, float64_bits(x)
+    size = type_size(code)
+    half_range = float(1 << (8 * size - 2)) * 2.0  # 2**(bits - 1), the shift kept inside int64
+    signed = code != CHAR and code & 1 == 1
+    low, limit = (-half_range, half_range) if signed else (0.0, 2.0 * half_range)
+    if not (x >= low and x < limit) or x != np.floor(x):  # NaN fails both
+        return False, 0
+    if size == 8:  # two exact 32-bit halves: no float-to-int64 overflow
+        high = np.floor(x / TWO_32)
+        return True, int(x - high * TWO_32) | (int(high) & 0xFFFFFFFF) << 32
+    return True, int(x)
+
+
+@njit(f8(i8, i8), cache=True)
+def wire_value(code: int, bits: int) -> float:
+    """The float64 of the little-endian `bits` (zero-extended bytes) of a field of type `code`:
+    exact, but for 64-bit integers beyond 2**53, rounded to nearest."""
+    if code == FLOAT:
+        return float32_from_bits(bits & 0xFFFFFFFF)
+    if code == DOUBLE:
+        return float64_from_bits(bits)
+    if code == UINT64 or code == INT64:
+        low, high = bits & 0xFFFFFFFF, (bits >> 32) & 0xFFFFFFFF
+        if code == INT64 and high >= 2**31:
+            high -= 2**32
+        return high * TWO_32 + low  # an exact product, one rounding
+    if code != CHAR and code & 1:
+        sign_bit = 1 << (8 * type_size(code) - 1)
+        if bits >= sign_bit:
+            bits -= 2 * sign_bit
+    return float(bits)
 
 
 @njit(i8(I8, I8_2, F8, i8, i8, i8, U8), cache=True)
 def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int, compid: int, seq: int,
            out: np.ndarray) -> int:
     """The MAVLink 2 packet of `values` (layout order, see the module docstring) into out[:length];
-    returns the length, or REFUSED (-1) where pymavlink's pack raises (then out holds garbage).
-    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3]; ValueError otherwise."""
-    if out.shape[0] < MAX_PACKET_LEN or values.shape[0] < header[H_N_VALUES]:
-        raise ValueError("wire.encode: out needs 280 bytes and values one entry per field value")
-    if not (0 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= seq <= 255):
-        return REFUSED
+    returns the length, or REFUSED (-1) where pymavlink's pack raises (out then holds garbage).
+    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3] entries (not checked here:
+    a check would keep numba's reference counts of all four arrays in every call)."""
+    refused = not (0 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= seq <= 255)
     for row in range(table.shape[0]):
-        first, at, code, count = table[row, 0], HEADER_LEN + table[row, 1], table[row, 2], table[row, 3]
-        size = TYPE_SIZES[code]
+        first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
+        code, count = table[row, 2], table[row, 3] & 0xFFFF
+        if code == FLOAT:
+            for j in range(count):
+                x = values[first + j]
+                refused |= float32_overflows(x)
+                bits = float32_bits(x)
+                out[at], out[at + 1], out[at + 2], out[at + 3] = bits & 0xFF, (bits >> 8) & 0xFF, \
+                    (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
+                at += 4
+            continue
+        size = type_size(code)
         for j in range(count):
-            if not put_value(out, at + j * size, code, values[first + j]):
-                return REFUSED
-    return finish_packet(out, header[H_PAYLOAD_LENGTH], sysid, compid, seq, header[H_MSGID], header[H_CRC_EXTRA])
-
-
-@njit(i8(U8, i8, i8, i8), cache=True)
-def read_bytes(pkt: np.ndarray, plen: int, offset: int, size: int) -> int:
-    """Unsigned little-endian integer of payload bytes [offset, offset + size) (size <= 4), the bytes
-    past the (truncated) payload length `plen` read as zeros."""
-    at = HEADER_LEN + offset
-    if offset + size <= plen:
-        bits = 0
-        for k in range(size):
-            bits |= np.int64(pkt[at + k]) << (8 * k)
-        return bits
-    bits = 0
-    for k in range(size):
-        if offset + k < plen:
-            bits |= np.int64(pkt[at + k]) << (8 * k)
-    return bits
-
-
-@njit(f8(U8, i8, i8, i8), cache=True)
-def get_value(pkt: np.ndarray, plen: int, offset: int, code: int) -> float:
-    """One scalar of type `code` at payload byte `offset`, widened to float64 (exact but for 64-bit
-    integers beyond 2**53, rounded to nearest)."""
-    if code == FLOAT:
-        return float32_from_bits(read_bytes(pkt, plen, offset, 4))
-    if code == UINT64 or code == INT64 or code == DOUBLE:
-        low, high = read_bytes(pkt, plen, offset, 4), read_bytes(pkt, plen, offset + 4, 4)
-        if code == DOUBLE:
-            return float64_from_bits(low | (high << 32))
-        if code == INT64 and high >= 2**31:
-            high -= 2**32
-        return high * TWO_32 + low  # exact product, one rounding
-    size = TYPE_SIZES[code]
-    bits = read_bytes(pkt, plen, offset, size)
-    if bits >= TYPE_LIMIT[code]:  # signed types only
-        bits -= 2 * int(TYPE_LIMIT[code])
-    return float(bits)
+            ok, bits = wire_bits(code, values[first + j])
+            refused |= not ok
+            for k in range(size):
+                out[at + k] = (bits >> (8 * k)) & 0xFF
+            at += size
+    plen = header[H_PAYLOAD_LENGTH] & 0xFFFF  # pymavlink's _pack: drop trailing zero bytes, keep one
+    while plen > 1 and out[HEADER_LEN + plen - 1] == 0:
+        plen -= 1
+    msgid = header[H_MSGID]
+    out[0], out[1], out[2], out[3], out[4] = MAGIC_V2, plen, 0, 0, seq & 0xFF
+    out[5], out[6], out[7], out[8], out[9] = sysid & 0xFF, compid & 0xFF, msgid & 0xFF, (msgid >> 8) & 0xFF, \
+        (msgid >> 16) & 0xFF
+    end = HEADER_LEN + plen
+    crc = packet_crc(out, end, header[H_CRC_EXTRA])
+    out[end], out[end + 1] = crc & 0xFF, crc >> 8
+    return REFUSED if refused else end + CRC_LEN
 
 
 @njit(i8(I8, U8, i8), cache=True)
@@ -410,19 +415,26 @@ def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
 def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, values: np.ndarray) -> int:
     """Check pkt[:n] as a packet of header's message and, when valid, fill `values` (layout order).
     Returns UNSIGNED (0), SIGNED (1: flag 0x01 and a 13-byte signature, not verified here) or a
-    negative reason (DECODE_REASONS); `values` is left alone then. ValueError when n > len(pkt) or
-    `values` is shorter than header[3]."""
-    if n > pkt.shape[0] or values.shape[0] < header[H_N_VALUES]:
-        raise ValueError("wire.decode: n beyond the buffer, or values shorter than the message")
+    negative reason (DECODE_REASONS); `values` is left alone then. `n` must not exceed len(pkt)
+    and `values` must hold header[3] entries (not checked, as in encode)."""
     status = check_packet(header, pkt, n)
     if status < 0:
         return status
-    plen = int(pkt[1])
+    end = HEADER_LEN + int(pkt[1])  # bytes past the (truncated) payload read as zeros
     for row in range(table.shape[0]):
-        first, offset, code, count = table[row, 0], table[row, 1], table[row, 2], table[row, 3]
-        size = TYPE_SIZES[code]
+        first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
+        code, count = table[row, 2], table[row, 3] & 0xFFFF
+        size = type_size(code)
         for j in range(count):
-            values[first + j] = get_value(pkt, plen, offset + j * size, code)
+            bits = 0
+            if at + size <= end:
+                for k in range(size):
+                    bits |= int(pkt[at + k]) << (8 * k)
+            else:
+                for k in range(max(0, end - at)):
+                    bits |= int(pkt[at + k]) << (8 * k)
+            values[first + j] = wire_value(code, bits)
+            at += size
     return status
 
 
