@@ -91,6 +91,7 @@ LENGTH_MISMATCH = -4  # n is not header + payload length (byte 1) + checksum (+ 
 WRONG_MESSAGE = -5  # another message id than the layout's
 PAYLOAD_TOO_LONG = -6  # payload longer than the message (pymavlink would cut it and accept)
 BAD_CRC = -7
+BAD_BUFFERS = -8  # encode's out shorter than MAX_PACKET_LEN, decode's n beyond pkt, values too short
 DECODE_REASONS = {TOO_SHORT: "too short", NOT_MAVLINK2: "not MAVLink 2", UNKNOWN_FLAGS: "unknown incompat flags",
                   LENGTH_MISMATCH: "length mismatch", WRONG_MESSAGE: "wrong message id",
                   PAYLOAD_TOO_LONG: "payload longer than the message", BAD_CRC: "bad CRC"}
@@ -387,28 +388,29 @@ def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int
 
 @njit(i8(I8, U8, i8), cache=True)
 def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
-    """UNSIGNED, SIGNED or the negative reason pkt[:n] is not a packet of header's message."""
+    """UNSIGNED, SIGNED or the negative reason pkt[:n] is not a packet of header's message (n <= len(pkt))."""
+    status = UNSIGNED  # an if-elif chain with one return: early returns cost reference counting
     if n < 1:
-        return TOO_SHORT
-    if pkt[0] != MAGIC_V2:
-        return NOT_MAVLINK2
-    if n < HEADER_LEN + CRC_LEN:
-        return TOO_SHORT
-    flags = int(pkt[2])
-    if flags & ~IFLAG_SIGNED:
-        return UNKNOWN_FLAGS
-    signed = flags & IFLAG_SIGNED
-    plen = int(pkt[1])
-    if n != HEADER_LEN + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0):
-        return LENGTH_MISMATCH
-    if (int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16) != header[H_MSGID]:
-        return WRONG_MESSAGE
-    if plen > header[H_PAYLOAD_LENGTH]:
-        return PAYLOAD_TOO_LONG
-    end = HEADER_LEN + plen
-    if (int(pkt[end]) | int(pkt[end + 1]) << 8) != packet_crc(pkt, end, header[H_CRC_EXTRA]):
-        return BAD_CRC
-    return SIGNED if signed else UNSIGNED
+        status = TOO_SHORT
+    elif pkt[0] != MAGIC_V2:
+        status = NOT_MAVLINK2
+    elif n < HEADER_LEN + CRC_LEN:
+        status = TOO_SHORT
+    elif pkt[2] & ~IFLAG_SIGNED:
+        status = UNKNOWN_FLAGS
+    elif n != HEADER_LEN + int(pkt[1]) + CRC_LEN + (SIGNATURE_LEN if pkt[2] & IFLAG_SIGNED else 0):
+        status = LENGTH_MISMATCH
+    elif (int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16) != header[H_MSGID]:
+        status = WRONG_MESSAGE
+    elif pkt[1] > header[H_PAYLOAD_LENGTH]:
+        status = PAYLOAD_TOO_LONG
+    else:
+        end = HEADER_LEN + int(pkt[1])
+        if (int(pkt[end]) | int(pkt[end + 1]) << 8) != packet_crc(pkt, end, header[H_CRC_EXTRA]):
+            status = BAD_CRC
+        elif pkt[2] & IFLAG_SIGNED:
+            status = SIGNED
+    return status
 
 
 @njit(i8(I8, I8_2, U8, i8, F8), cache=True)
@@ -417,24 +419,31 @@ def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, value
     Returns UNSIGNED (0), SIGNED (1: flag 0x01 and a 13-byte signature, not verified here) or a
     negative reason (DECODE_REASONS); `values` is left alone then. `n` must not exceed len(pkt)
     and `values` must hold header[3] entries (not checked, as in encode)."""
-    status = check_packet(header, pkt, n)
-    if status < 0:
-        return status
-    end = HEADER_LEN + int(pkt[1])  # bytes past the (truncated) payload read as zeros
-    for row in range(table.shape[0]):
-        first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
-        code, count = table[row, 2], table[row, 3] & 0xFFFF
-        size = type_size(code)
-        for j in range(count):
-            bits = 0
-            if at + size <= end:
-                for k in range(size):
-                    bits |= int(pkt[at + k]) << (8 * k)
-            else:
-                for k in range(max(0, end - at)):
-                    bits |= int(pkt[at + k]) << (8 * k)
-            values[first + j] = wire_value(code, bits)
-            at += size
+    # one return at the end: each early one made numba keep the arrays' reference counting
+    buffers_fit = n <= pkt.shape[0] and values.shape[0] >= header[H_N_VALUES]
+    status = check_packet(header, pkt, n) if buffers_fit else BAD_BUFFERS
+    if status >= 0:
+        end = HEADER_LEN + int(pkt[1])  # bytes past the (truncated) payload read as zeros
+        for row in range(table.shape[0]):
+            first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
+            code, count = table[row, 2], table[row, 3] & 0xFFFF
+            if code == FLOAT and at + 4 * count <= end:
+                for j in range(count):
+                    values[first + j] = float32_from_bits(int(pkt[at]) | int(pkt[at + 1]) << 8
+                                                          | int(pkt[at + 2]) << 16 | int(pkt[at + 3]) << 24)
+                    at += 4
+                continue
+            size = type_size(code)
+            for j in range(count):
+                bits = 0
+                if at + size <= end:
+                    for k in range(size):
+                        bits |= int(pkt[at + k]) << (8 * k)
+                else:
+                    for k in range(max(0, end - at)):
+                        bits |= int(pkt[at + k]) << (8 * k)
+                values[first + j] = wire_value(code, bits)
+                at += size
     return status
 
 
