@@ -351,8 +351,9 @@ def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int
            out: np.ndarray) -> int:
     """The MAVLink 2 packet of `values` (layout order, see the module docstring) into out[:length];
     returns the length, or REFUSED (-1) where pymavlink's pack raises (out then holds garbage).
-    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3] entries (not checked here:
-    a check would keep numba's reference counts of all four arrays in every call)."""
+    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3] entries: unchecked, as numba's
+    indexing (NUMBA_BOUNDSCHECK=1 checks it); a check here kept numba's reference counting of all
+    four arrays in every call, a third of the encoding's time."""
     refused = not (0 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= seq <= 255)
     for row in range(table.shape[0]):
         first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
@@ -417,8 +418,8 @@ def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
 def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, values: np.ndarray) -> int:
     """Check pkt[:n] as a packet of header's message and, when valid, fill `values` (layout order).
     Returns UNSIGNED (0), SIGNED (1: flag 0x01 and a 13-byte signature, not verified here) or a
-    negative reason (DECODE_REASONS); `values` is left alone then. `n` must not exceed len(pkt)
-    and `values` must hold header[3] entries (not checked, as in encode)."""
+    negative reason (DECODE_REASONS, BAD_BUFFERS when n > len(pkt) or `values` holds fewer than
+    header[3]); `values` is left alone then."""
     # one return at the end: each early one made numba keep the arrays' reference counting
     buffers_fit = n <= pkt.shape[0] and values.shape[0] >= header[H_N_VALUES]
     status = check_packet(header, pkt, n) if buffers_fit else BAD_BUFFERS
