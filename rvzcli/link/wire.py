@@ -215,7 +215,10 @@ def _float64_from_bits_llvm(typingctx, bits):
 
 
 def _float32_bits_struct(x: float) -> int:
-    return struct.unpack("<I", struct.pack("<f", x))[0]
+    try:
+        return struct.unpack("<I", struct.pack("<f", x))[0]
+    except OverflowError:  # a C cast gives the infinity (encode refuses the value anyway)
+        return 0xFF800000 if x < 0 else 0x7F800000
 
 
 def _float32_from_bits_struct(bits: int) -> float:
@@ -397,7 +400,7 @@ def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
         status = NOT_MAVLINK2
     elif n < HEADER_LEN + CRC_LEN:
         status = TOO_SHORT
-    elif pkt[2] & ~IFLAG_SIGNED:
+    elif int(pkt[2]) & ~IFLAG_SIGNED:
         status = UNKNOWN_FLAGS
     elif n != HEADER_LEN + int(pkt[1]) + CRC_LEN + (SIGNATURE_LEN if pkt[2] & IFLAG_SIGNED else 0):
         status = LENGTH_MISMATCH
