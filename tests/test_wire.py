@@ -246,6 +246,17 @@ def test_uint64_is_exact_to_2_53_and_rounds_beyond() -> None:
     assert our_encode(layout, np.array([2.0**64, 7.0])) is None
 
 
+def test_int64_extremes_and_both_halves_signs() -> None:
+    layout = wire.layout_by_name("TIMESYNC")  # tc1, ts1: int64
+    for tc1 in (-(2.0**63), -(2.0**63) + 2.0**32, -(2.0**32), -1.0, -(2.0**53) - 2.0, 2.0**63 - 1024.0, 2.0**32):
+        values = np.array([tc1, -tc1 if abs(tc1) < 2.0**63 else 0.0])
+        packet = our_encode(layout, values)
+        assert packet == pymavlink_pack(layout, values, 1, 1, 0), tc1
+        assert parse(packet).tc1 == int(tc1)
+        assert same_bits(our_decode(layout, packet)[1], values)
+    assert our_encode(layout, np.array([2.0**63, 0.0])) is None
+
+
 # ---------------------------------------------------------------- every message of the dialect
 
 
