@@ -21,7 +21,11 @@ CRC_EXTRA, the sender's sequence number), or REFUSED (-1) where pymavlink raises
 that overflows float32, an integer field given a non-finite, non-integral or out-of-range value,
 or a sysid, compid or seq outside 0..255. `decode` checks magic, incompat flags, length, message
 id, payload length and CRC (not the signature: rvzcli.link.signing does that) and widens each field
-to float64 exactly, a truncated payload zero-extended as pymavlink does.
+to float64 exactly, a truncated payload zero-extended as pymavlink does. It is stricter than
+pymavlink, which ignores unknown incompat flags and cuts a payload longer than the message.
+Both run in numba's nopython mode without bounds checks: `encode` trusts `out` to hold 280 bytes
+and `values` to match the layout (a check cost a third of its time, see its docstring); `decode`
+checks n and `values` (BAD_BUFFERS).
 
 The float bit casts use LLVM bitcasts (numba intrinsics) when compiled and `struct` when numba's
 JIT is disabled (NUMBA_DISABLE_JIT=1), chosen once at import; both give the same bytes.
@@ -267,8 +271,8 @@ CRC_TABLE, CRC_TABLE2 = _crc_tables()
 @njit(i8(U8, i8, i8), cache=True)
 def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
     """MAVLink's checksum of pkt[1:end] (the header after the magic byte, then the payload), then CRC_EXTRA."""
-    crc = 0xFFFF
-    i = 1
+    crc = (0xFFFF >> 8) ^ CRC_TABLE[(0xFFFF ^ int(pkt[1])) & 0xFF]
+    i = 2  # then pairs from an even index: in a payload (at index 10) they lie inside 4-byte fields
     while i + 1 < end:
         pair = crc ^ (int(pkt[i]) | int(pkt[i + 1]) << 8)
         crc = CRC_TABLE[(pair >> 8) & 0xFF] ^ CRC_TABLE2[pair & 0xFF]
