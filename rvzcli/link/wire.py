@@ -365,14 +365,12 @@ def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int
     for row in range(table.shape[0]):
         first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
         code, count = table[row, 2], table[row, 3] & 0xFFFF
-        if code == FLOAT:
-            for j in range(count):
-                x = values[first + j]
-                refused |= float32_overflows(x)
-                bits = float32_bits(x)
-                out[at], out[at + 1], out[at + 2], out[at + 3] = bits & 0xFF, (bits >> 8) & 0xFF, \
-                    (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
-                at += 4
+        if code == FLOAT and count == 1:  # most fields: no inner loop (LLVM's loop preamble costs more)
+            x = values[first]
+            refused |= float32_overflows(x)
+            bits = float32_bits(x)
+            out[at], out[at + 1], out[at + 2], out[at + 3] = bits & 0xFF, (bits >> 8) & 0xFF, \
+                (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
             continue
         size = type_size(code)
         for j in range(count):
