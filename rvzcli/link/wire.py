@@ -433,13 +433,19 @@ def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, value
         for row in range(table.shape[0]):
             first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
             code, count = table[row, 2], table[row, 3] & 0xFFFF
-            if code == FLOAT and at + 4 * count <= end:
-                for j in range(count):
-                    values[first + j] = float32_from_bits(int(pkt[at]) | int(pkt[at + 1]) << 8
-                                                          | int(pkt[at + 2]) << 16 | int(pkt[at + 3]) << 24)
-                    at += 4
+            if count == 1 and at + 4 <= end and code == FLOAT:  # most fields, whole: straight-line code
+                values[first] = float32_from_bits(int(pkt[at]) | int(pkt[at + 1]) << 8 | int(pkt[at + 2]) << 16
+                                                  | int(pkt[at + 3]) << 24)
                 continue
             size = type_size(code)
+            if count == 1 and at + size <= end and size <= 4:
+                bits = int(pkt[at])
+                if size >= 2:
+                    bits |= int(pkt[at + 1]) << 8
+                if size == 4:
+                    bits |= int(pkt[at + 2]) << 16 | int(pkt[at + 3]) << 24
+                values[first] = wire_value(code, bits)
+                continue
             for j in range(count):
                 bits = 0
                 if at + size <= end:
