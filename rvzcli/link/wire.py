@@ -373,6 +373,15 @@ def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int
                 (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
             continue
         size = type_size(code)
+        if count == 1 and size <= 4:
+            ok, bits = wire_bits(code, values[first])
+            refused |= not ok
+            out[at] = bits & 0xFF
+            if size >= 2:
+                out[at + 1] = (bits >> 8) & 0xFF
+            if size == 4:
+                out[at + 2], out[at + 3] = (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
+            continue
         for j in range(count):
             ok, bits = wire_bits(code, values[first + j])
             refused |= not ok
