@@ -95,10 +95,11 @@ LENGTH_MISMATCH = -4  # n is not header + payload length (byte 1) + checksum (+ 
 WRONG_MESSAGE = -5  # another message id than the layout's
 PAYLOAD_TOO_LONG = -6  # payload longer than the message (pymavlink would cut it and accept)
 BAD_CRC = -7
-BAD_BUFFERS = -8  # encode's out shorter than MAX_PACKET_LEN, decode's n beyond pkt, values too short
+BAD_BUFFERS = -8  # decode's n beyond len(pkt), or values shorter than the message's
 DECODE_REASONS = {TOO_SHORT: "too short", NOT_MAVLINK2: "not MAVLink 2", UNKNOWN_FLAGS: "unknown incompat flags",
                   LENGTH_MISMATCH: "length mismatch", WRONG_MESSAGE: "wrong message id",
-                  PAYLOAD_TOO_LONG: "payload longer than the message", BAD_CRC: "bad CRC"}
+                  PAYLOAD_TOO_LONG: "payload longer than the message", BAD_CRC: "bad CRC",
+                  BAD_BUFFERS: "buffers too short"}
 
 # float32's overflow threshold: CPython's struct raises when (float)x is inf but x is finite, that is
 # when |x| >= FLT_MAX + half an ulp (2**128 - 2**103; the tie rounds to even, up to inf)
@@ -112,7 +113,7 @@ class WireLayoutError(RvzError):
 
 # ============================================================================ layouts (Python side)
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed by identity (one cached layout per message)
 class MessageLayout:
     """Where each field of one MAVLink message sits, for `encode` and `decode`."""
 
@@ -282,11 +283,12 @@ def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
     return (crc >> 8) ^ CRC_TABLE[(crc ^ crc_extra) & 0xFF]
 
 
-# Speed notes (the engine encodes and decodes some 80,000 packets a run). The helpers below take and
-# return scalars only, so LLVM inlines them; compiled code indexes no global tuple with a run-time
-# index; table entries are masked to 16 bits, so LLVM knows the indices are not negative and drops
-# numba's wrap-around of negative indices, which otherwise splits every 4-byte store into four; and
-# a float field has its own branch, the common case.
+# Speed notes (the engine encodes and decodes some 80,000 packets a run; scripts/bench_wire.py).
+# The helpers below take and return scalars only: an array passed to a call, an early return or a
+# run-time index into a global tuple each made numba keep atomic reference counting of the array
+# arguments in every call. Table entries are masked to 16 bits, so LLVM knows the indices are not
+# negative and drops numba's wrap-around of negative indices, which otherwise split each 4-byte
+# store into four. Scalar fields (most) take straight-line code, float fields first.
 
 @njit(i8(i8), cache=True)
 def type_size(code: int) -> int:
