@@ -21,7 +21,11 @@ CRC_EXTRA, the sender's sequence number), or REFUSED (-1) where pymavlink raises
 that overflows float32, an integer field given a non-finite, non-integral or out-of-range value,
 or a sysid, compid or seq outside 0..255. `decode` checks magic, incompat flags, length, message
 id, payload length and CRC (not the signature: rvzcli.link.signing does that) and widens each field
-to float64 exactly, a truncated payload zero-extended as pymavlink does.
+to float64 exactly, a truncated payload zero-extended as pymavlink does. It is stricter than
+pymavlink, which ignores unknown incompat flags and cuts a payload longer than the message.
+Both run in numba's nopython mode without bounds checks: `encode` trusts `out` to hold 280 bytes
+and `values` to match the layout (a check cost a third of its time, see its docstring); `decode`
+checks n and `values` (BAD_BUFFERS).
 
 The float bit casts use LLVM bitcasts (numba intrinsics) when compiled and `struct` when numba's
 JIT is disabled (NUMBA_DISABLE_JIT=1), chosen once at import; both give the same bytes.
@@ -91,9 +95,11 @@ LENGTH_MISMATCH = -4  # n is not header + payload length (byte 1) + checksum (+ 
 WRONG_MESSAGE = -5  # another message id than the layout's
 PAYLOAD_TOO_LONG = -6  # payload longer than the message (pymavlink would cut it and accept)
 BAD_CRC = -7
+BAD_BUFFERS = -8  # decode's n beyond len(pkt), or values shorter than the message's
 DECODE_REASONS = {TOO_SHORT: "too short", NOT_MAVLINK2: "not MAVLink 2", UNKNOWN_FLAGS: "unknown incompat flags",
                   LENGTH_MISMATCH: "length mismatch", WRONG_MESSAGE: "wrong message id",
-                  PAYLOAD_TOO_LONG: "payload longer than the message", BAD_CRC: "bad CRC"}
+                  PAYLOAD_TOO_LONG: "payload longer than the message", BAD_CRC: "bad CRC",
+                  BAD_BUFFERS: "buffers too short"}
 
 # float32's overflow threshold: CPython's struct raises when (float)x is inf but x is finite, that is
 # when |x| >= FLT_MAX + half an ulp (2**128 - 2**103; the tie rounds to even, up to inf)
@@ -107,7 +113,7 @@ class WireLayoutError(RvzError):
 
 # ============================================================================ layouts (Python side)
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed by identity (one cached layout per message)
 class MessageLayout:
     """Where each field of one MAVLink message sits, for `encode` and `decode`."""
 
@@ -214,7 +220,10 @@ def _float64_from_bits_llvm(typingctx, bits):
 
 
 def _float32_bits_struct(x: float) -> int:
-    return struct.unpack("<I", struct.pack("<f", x))[0]
+    try:
+        return struct.unpack("<I", struct.pack("<f", x))[0]
+    except OverflowError:  # a C cast gives the infinity (encode refuses the value anyway)
+        return 0xFF800000 if x < 0 else 0x7F800000
 
 
 def _float32_from_bits_struct(bits: int) -> float:
@@ -243,32 +252,43 @@ U8, F8, I8, I8_2 = nt.uint8[::1], nt.float64[::1], nt.int64[::1], nt.int64[:, ::
 i8, f8, b1, void = nt.int64, nt.float64, nt.boolean, nt.void
 
 
-def _crc_table() -> np.ndarray:
-    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) one byte at a time, as a table."""
+def _crc_tables() -> tuple[np.ndarray, np.ndarray]:
+    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) tables: one byte at a time (CRC_TABLE), and
+    the second table of "slicing by two": two bytes c = c_low | c_high << 8 xored into the register
+    give CRC_TABLE[c_high] ^ CRC_TABLE2[c_low] (half the dependent table look-ups)."""
     table = np.zeros(256, np.int64)
     for byte in range(256):
         crc = byte
         for _ in range(8):
             crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
         table[byte] = crc
-    return table
+    second = np.array([(int(table[x]) >> 8) ^ int(table[int(table[x]) & 0xFF]) for x in range(256)], np.int64)
+    return table, second
 
 
-CRC_TABLE = _crc_table()
+CRC_TABLE, CRC_TABLE2 = _crc_tables()
 
 
 @njit(i8(U8, i8, i8), cache=True)
 def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
     """MAVLink's checksum of pkt[1:end] (the header after the magic byte, then the payload), then CRC_EXTRA."""
-    crc = 0xFFFF
-    for i in range(1, end):
+    crc = (0xFFFF >> 8) ^ CRC_TABLE[(0xFFFF ^ int(pkt[1])) & 0xFF]
+    i = 2  # then pairs from an even index: in a payload (at index 10) they lie inside 4-byte fields
+    while i + 1 < end:
+        pair = crc ^ (int(pkt[i]) | int(pkt[i + 1]) << 8)
+        crc = CRC_TABLE[(pair >> 8) & 0xFF] ^ CRC_TABLE2[pair & 0xFF]
+        i += 2
+    if i < end:
         crc = (crc >> 8) ^ CRC_TABLE[(crc ^ int(pkt[i])) & 0xFF]
     return (crc >> 8) ^ CRC_TABLE[(crc ^ crc_extra) & 0xFF]
 
 
-# The per-value helpers take and return scalars only, and compiled code indexes no global tuple or
-# array with a run-time index: either made numba keep an atomic reference count increment and
-# decrement of every array argument per call (NRT), which cost more than the encoding itself.
+# Speed notes (the engine encodes and decodes some 80,000 packets a run; scripts/bench_wire.py).
+# The helpers below take and return scalars only: an array passed to a call, an early return or a
+# run-time index into a global tuple each made numba keep atomic reference counting of the array
+# arguments in every call. Table entries are masked to 16 bits, so LLVM knows the indices are not
+# negative and drops numba's wrap-around of negative indices, which otherwise split each 4-byte
+# store into four. Scalar fields (most) take straight-line code, float fields first.
 
 @njit(i8(i8), cache=True)
 def type_size(code: int) -> int:
@@ -287,22 +307,29 @@ if [type_size(code) for code in WireType] != list(STRUCT_SIZES) or STRUCT_CODES[
     raise WireLayoutError("wire.WireType's integer codes are no longer in size order, unsigned then signed")
 
 
+@njit(b1(f8), cache=True)
+def float32_overflows(x: float) -> bool:
+    """struct.pack('<f', x) raises OverflowError: x finite, float32(x) infinite."""
+    magnitude = abs(x)
+    return (magnitude >= FLOAT32_OVERFLOW) & (magnitude != math.inf)
+
+
 @njit(nt.Tuple((b1, i8))(i8, f8), cache=True)
 def wire_bits(code: int, x: float) -> tuple[bool, int]:
     """(True, the little-endian bits struct.pack writes for x as type `code`) or (False, 0) where
     struct raises: a finite x that overflows float32, an integer type given a non-finite,
     non-integral or out-of-range x. 64-bit results may wrap to negative int64 (same bytes)."""
     if code == FLOAT:
-        if abs(x) >= FLOAT32_OVERFLOW and not math.isinf(x):
-            return False, 0
-        return True, float32_bits(x)
+        return not float32_overflows(x), float32_bits(x)
     if code == DOUBLE:
         return True, float64_bits(x)
-    signed = code & 1 if code != CHAR else 0
-    limit = math.ldexp(1.0, 8 * type_size(code) - signed)  # 2**bits, or 2**(bits - 1) when signed
-    if not (x >= (-limit if signed else 0.0) and x < limit) or x != np.floor(x):  # NaN fails both
+    size = type_size(code)
+    half_range = float(1 << (8 * size - 2)) * 2.0  # 2**(bits - 1), the shift kept inside int64
+    signed = code != CHAR and code & 1 == 1
+    low, limit = (-half_range, half_range) if signed else (0.0, 2.0 * half_range)
+    if not (x >= low and x < limit) or x != np.floor(x):  # NaN fails both
         return False, 0
-    if code == UINT64 or code == INT64:  # two exact 32-bit halves: no float-to-int64 overflow
+    if size == 8:  # two exact 32-bit halves: no float-to-int64 overflow
         high = np.floor(x / TWO_32)
         return True, int(x - high * TWO_32) | (int(high) & 0xFFFFFFFF) << 32
     return True, int(x)
@@ -332,85 +359,114 @@ def wire_value(code: int, bits: int) -> float:
 def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int, compid: int, seq: int,
            out: np.ndarray) -> int:
     """The MAVLink 2 packet of `values` (layout order, see the module docstring) into out[:length];
-    returns the length, or REFUSED (-1) where pymavlink's pack raises (then out holds garbage).
-    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3]; ValueError otherwise."""
-    if out.shape[0] < MAX_PACKET_LEN or values.shape[0] < header[H_N_VALUES]:
-        raise ValueError("wire.encode: out needs 280 bytes and values one entry per field value")
-    if not (0 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= seq <= 255):
-        return REFUSED
+    returns the length, or REFUSED (-1) where pymavlink's pack raises (out then holds garbage).
+    `out` must hold MAX_PACKET_LEN (280) bytes and `values` header[3] entries: unchecked, as numba's
+    indexing (NUMBA_BOUNDSCHECK=1 checks it); a check here kept numba's reference counting of all
+    four arrays in every call, a third of the encoding's time."""
+    refused = not (0 <= sysid <= 255 and 0 <= compid <= 255 and 0 <= seq <= 255)
     for row in range(table.shape[0]):
-        first, at, code, count = table[row, 0], HEADER_LEN + table[row, 1], table[row, 2], table[row, 3]
+        first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
+        code, count = table[row, 2], table[row, 3] & 0xFFFF
+        if code == FLOAT and count == 1:  # most fields: no inner loop (LLVM's loop preamble costs more)
+            x = values[first]
+            refused |= float32_overflows(x)
+            bits = float32_bits(x)
+            out[at], out[at + 1], out[at + 2], out[at + 3] = bits & 0xFF, (bits >> 8) & 0xFF, \
+                (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
+            continue
         size = type_size(code)
+        if count == 1 and size <= 4:
+            ok, bits = wire_bits(code, values[first])
+            refused |= not ok
+            out[at] = bits & 0xFF
+            if size >= 2:
+                out[at + 1] = (bits >> 8) & 0xFF
+            if size == 4:
+                out[at + 2], out[at + 3] = (bits >> 16) & 0xFF, (bits >> 24) & 0xFF
+            continue
         for j in range(count):
             ok, bits = wire_bits(code, values[first + j])
-            if not ok:
-                return REFUSED
+            refused |= not ok
             for k in range(size):
                 out[at + k] = (bits >> (8 * k)) & 0xFF
             at += size
-    plen = header[H_PAYLOAD_LENGTH]  # pymavlink's _pack: drop trailing zero bytes, keep one
+    plen = header[H_PAYLOAD_LENGTH] & 0xFFFF  # pymavlink's _pack: drop trailing zero bytes, keep one
     while plen > 1 and out[HEADER_LEN + plen - 1] == 0:
         plen -= 1
     msgid = header[H_MSGID]
-    out[0], out[1], out[2], out[3], out[4], out[5], out[6] = MAGIC_V2, plen, 0, 0, seq, sysid, compid
-    out[7], out[8], out[9] = msgid & 0xFF, (msgid >> 8) & 0xFF, msgid >> 16
+    out[0], out[1], out[2], out[3], out[4] = MAGIC_V2, plen, 0, 0, seq & 0xFF
+    out[5], out[6], out[7], out[8], out[9] = sysid & 0xFF, compid & 0xFF, msgid & 0xFF, (msgid >> 8) & 0xFF, \
+        (msgid >> 16) & 0xFF
     end = HEADER_LEN + plen
     crc = packet_crc(out, end, header[H_CRC_EXTRA])
     out[end], out[end + 1] = crc & 0xFF, crc >> 8
-    return end + CRC_LEN
+    return REFUSED if refused else end + CRC_LEN
 
 
 @njit(i8(I8, U8, i8), cache=True)
 def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
-    """UNSIGNED, SIGNED or the negative reason pkt[:n] is not a packet of header's message."""
+    """UNSIGNED, SIGNED or the negative reason pkt[:n] is not a packet of header's message (n <= len(pkt))."""
+    status = UNSIGNED  # an if-elif chain with one return: early returns cost reference counting
     if n < 1:
-        return TOO_SHORT
-    if pkt[0] != MAGIC_V2:
-        return NOT_MAVLINK2
-    if n < HEADER_LEN + CRC_LEN:
-        return TOO_SHORT
-    flags = int(pkt[2])
-    if flags & ~IFLAG_SIGNED:
-        return UNKNOWN_FLAGS
-    signed = flags & IFLAG_SIGNED
-    plen = int(pkt[1])
-    if n != HEADER_LEN + plen + CRC_LEN + (SIGNATURE_LEN if signed else 0):
-        return LENGTH_MISMATCH
-    if (int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16) != header[H_MSGID]:
-        return WRONG_MESSAGE
-    if plen > header[H_PAYLOAD_LENGTH]:
-        return PAYLOAD_TOO_LONG
-    end = HEADER_LEN + plen
-    if (int(pkt[end]) | int(pkt[end + 1]) << 8) != packet_crc(pkt, end, header[H_CRC_EXTRA]):
-        return BAD_CRC
-    return SIGNED if signed else UNSIGNED
+        status = TOO_SHORT
+    elif pkt[0] != MAGIC_V2:
+        status = NOT_MAVLINK2
+    elif n < HEADER_LEN + CRC_LEN:
+        status = TOO_SHORT
+    elif int(pkt[2]) & ~IFLAG_SIGNED:
+        status = UNKNOWN_FLAGS
+    elif n != HEADER_LEN + int(pkt[1]) + CRC_LEN + (SIGNATURE_LEN if pkt[2] & IFLAG_SIGNED else 0):
+        status = LENGTH_MISMATCH
+    elif (int(pkt[7]) | int(pkt[8]) << 8 | int(pkt[9]) << 16) != header[H_MSGID]:
+        status = WRONG_MESSAGE
+    elif pkt[1] > header[H_PAYLOAD_LENGTH]:
+        status = PAYLOAD_TOO_LONG
+    else:
+        end = HEADER_LEN + int(pkt[1])
+        if (int(pkt[end]) | int(pkt[end + 1]) << 8) != packet_crc(pkt, end, header[H_CRC_EXTRA]):
+            status = BAD_CRC
+        elif pkt[2] & IFLAG_SIGNED:
+            status = SIGNED
+    return status
 
 
 @njit(i8(I8, I8_2, U8, i8, F8), cache=True)
 def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, values: np.ndarray) -> int:
     """Check pkt[:n] as a packet of header's message and, when valid, fill `values` (layout order).
     Returns UNSIGNED (0), SIGNED (1: flag 0x01 and a 13-byte signature, not verified here) or a
-    negative reason (DECODE_REASONS); `values` is left alone then. ValueError when n > len(pkt) or
-    `values` is shorter than header[3]."""
-    if n > pkt.shape[0] or values.shape[0] < header[H_N_VALUES]:
-        raise ValueError("wire.decode: n beyond the buffer, or values shorter than the message")
-    status = check_packet(header, pkt, n)
-    if status < 0:
-        return status
-    end = HEADER_LEN + int(pkt[1])  # bytes past the (truncated) payload read as zeros
-    for row in range(table.shape[0]):
-        first, at, code, count = table[row, 0], HEADER_LEN + table[row, 1], table[row, 2], table[row, 3]
-        size = type_size(code)
-        for j in range(count):
-            bits = 0
-            if at + size <= end:
-                for k in range(size):
-                    bits |= int(pkt[at + k]) << (8 * k)
-            else:
-                for k in range(max(0, end - at)):
-                    bits |= int(pkt[at + k]) << (8 * k)
-            values[first + j] = wire_value(code, bits)
-            at += size
+    negative reason (DECODE_REASONS, BAD_BUFFERS when n > len(pkt) or `values` holds fewer than
+    header[3]); `values` is left alone then."""
+    # one return at the end: each early one made numba keep the arrays' reference counting
+    buffers_fit = n <= pkt.shape[0] and values.shape[0] >= header[H_N_VALUES]
+    status = check_packet(header, pkt, n) if buffers_fit else BAD_BUFFERS
+    if status >= 0:
+        end = HEADER_LEN + int(pkt[1])  # bytes past the (truncated) payload read as zeros
+        for row in range(table.shape[0]):
+            first, at = table[row, 0] & 0xFFFF, HEADER_LEN + (table[row, 1] & 0xFFFF)
+            code, count = table[row, 2], table[row, 3] & 0xFFFF
+            if count == 1 and at + 4 <= end and code == FLOAT:  # most fields, whole: straight-line code
+                values[first] = float32_from_bits(int(pkt[at]) | int(pkt[at + 1]) << 8 | int(pkt[at + 2]) << 16
+                                                  | int(pkt[at + 3]) << 24)
+                continue
+            size = type_size(code)
+            if count == 1 and at + size <= end and size <= 4:
+                bits = int(pkt[at])
+                if size >= 2:
+                    bits |= int(pkt[at + 1]) << 8
+                if size == 4:
+                    bits |= int(pkt[at + 2]) << 16 | int(pkt[at + 3]) << 24
+                values[first] = wire_value(code, bits)
+                continue
+            for j in range(count):
+                bits = 0
+                if at + size <= end:
+                    for k in range(size):
+                        bits |= int(pkt[at + k]) << (8 * k)
+                else:
+                    for k in range(max(0, end - at)):
+                        bits |= int(pkt[at + k]) << (8 * k)
+                values[first + j] = wire_value(code, bits)
+                at += size
     return status
 
 
