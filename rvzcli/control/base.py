@@ -57,8 +57,15 @@ UPDATE_TYPE = nt.FunctionType(UPDATE_SIGNATURE)
 
 
 def compiled_update(fn: Callable[..., int]) -> Callable[..., int]:
-    """Compile a controller's update with the engine's fixed signature (cached on disk)."""
-    return njit(UPDATE_SIGNATURE, cache=True)(fn)
+    """Compile a controller's update with the engine's fixed signature (cached on disk). An update
+    that allocates nothing (keep scratch in `memory`) is compiled without reference counting, which
+    the engine's own phases do without too; one that allocates arrays still works, a little slower."""
+    from numba.core.errors import TypingError
+
+    try:
+        return njit(UPDATE_SIGNATURE, cache=True, _nrt=False)(fn)
+    except TypingError:
+        return njit(UPDATE_SIGNATURE, cache=True)(fn)
 
 
 @dataclass(frozen=True, slots=True)

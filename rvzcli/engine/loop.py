@@ -27,6 +27,7 @@ from rvzcli.link.tlog import TlogWriter
 from rvzcli.onboard import uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import VehicleInts
 
+TICKS_PER_CALL_S = 5.0  # simulated seconds per compiled call: the tlog and progress are written in between
 MAX_RATE_HZ = 1000.0  # time_boot_ms has 1 ms resolution: faster ticks could not be told apart
 class EngineError(RvzError):
     pass
@@ -128,7 +129,7 @@ def simulate(
     plugin = None if str(choice) == EXTERNAL else registry.get(str(choice))
     tick_s = exp.substeps_per_tick * exp.sim.step_s
     n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)
-    per_call = max(1, min(n_ticks, round(1.0 / tick_s)))
+    per_call = max(1, min(n_ticks, round(TICKS_PER_CALL_S / tick_s)))
     run = EngineRun(exp, plugin, tlog, per_call)
     w = run.world
     T.check_clearance(w.vf, w.vi, w.minc, w.obstacles)  # the start counts for the least clearances too

@@ -486,7 +486,7 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
 WORLD_TYPE = numba.typeof(sample_world())
 
 
-@njit(nt.void(WORLD_TYPE, nt.int64, UPDATE_TYPE), cache=True)
+@njit(nt.void(WORLD_TYPE, nt.int64, UPDATE_TYPE), cache=True, _nrt=False)
 def controllers_tick(w, k: int, update) -> None:  # type: ignore[no-untyped-def]
     """Every controller's update and turn in tick k, in order (a compiled plug-in's `update`)."""
     t = tick_time(w, k)
@@ -496,7 +496,7 @@ def controllers_tick(w, k: int, update) -> None:  # type: ignore[no-untyped-def]
         send_commands(w, c, k, count)
 
 
-@njit(nt.int64(WORLD_TYPE, nt.int64, nt.int64, UPDATE_TYPE), cache=True)
+@njit(nt.int64(WORLD_TYPE, nt.int64, nt.int64, UPDATE_TYPE), cache=True, _nrt=False)
 def run_ticks(w, k_start: int, k_end: int, update) -> int:  # type: ignore[no-untyped-def]
     """Ticks k_start .. k_end - 1, or until the run ends (w.gi[termination]); stops early, at a tick
     boundary, when the tlog buffer or the rows buffer could not hold another tick. Returns the next
