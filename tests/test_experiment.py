@@ -345,7 +345,11 @@ def test_a_one_pair_file_with_its_own_keys_round_trips():
     assert parse_experiment(text) == exp and exp.controller_ids(0) == (100, 120, 102)
 
 
-def test_simulate_refuses_several_pairs_before_writing_anything(tmp_path: Path):
-    result = CliRunner().invoke(app, ["simulate", str(THREE_PAIRS_PATH), "--out", str(tmp_path / "run")])
-    assert result.exit_code == 2 and "this experiment has 3 UAVs" in " ".join(result.output.split())
-    assert "Traceback" not in result.output and not (tmp_path / "run").exists()
+def test_simulate_flies_several_pairs_and_reports_each(tmp_path: Path):
+    result = CliRunner().invoke(app, ["simulate", str(THREE_PAIRS_PATH), "--out", str(tmp_path / "run"), "-q"])
+    assert result.exit_code == 0, result.output
+    metrics = (tmp_path / "run" / "metrics.csv").read_text()
+    for pair in (1, 2, 3):
+        assert f"pair{pair}_landing_time_s,159.88" in metrics
+    header = (tmp_path / "run" / "timeseries.csv").read_text().splitlines()[0]
+    assert header.startswith("time_s,pair,uav_x_m")

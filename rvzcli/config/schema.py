@@ -255,7 +255,8 @@ SCHEMA: tuple[Section, ...] = (
     ), doc="Simulated time and the integrator."),
     Section("link", (
         Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "
-            "[sim] step_s", check=POSITIVE),
+            "[sim] step_s", check=Rule("> 0 and at most 1000 (time_boot_ms counts milliseconds: faster ticks "
+                                       "would share a time stamp)", lambda v: 0 < v <= 1000)),
         Key("heartbeat_hz", NUMBER, "Hz", "HEARTBEAT rate of every vehicle and controller; at most rate_hz",
             check=POSITIVE),
         Key("joint_controller_id", SYSTEM_ID, "", "MAVLink system id of the joint controller of pair 1; "

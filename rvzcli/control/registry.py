@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import pkgutil
+import sys
 from pathlib import Path
 
 from rvzcli.control import plugins
@@ -43,9 +44,11 @@ def _from_file(path: Path) -> ControllerPlugin:
     if spec is None or spec.loader is None:
         raise ControllerError(f"{path}: cannot be loaded as a Python module")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # as an import would (dataclasses and pickling look it up there)
     try:
         spec.loader.exec_module(module)
     except Exception as exc:  # the researcher's file: report it in one line
+        del sys.modules[spec.name]
         raise ControllerError(f"{path}: {type(exc).__name__}: {exc}") from None
     return _checked(getattr(module, "CONTROLLER", None), str(path), None)
 
