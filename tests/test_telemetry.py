@@ -251,9 +251,11 @@ def test_controllers_know_the_vehicles_only_through_the_wire():
 def test_interrupted_run_leaves_a_parsable_tlog_and_an_incomplete_marker(tmp_path):
     exp = shortened(scenario(1), 30.0)
     run_dir = claim_directory(tmp_path / "interrupted", force=False)
+    stopped_at = []
 
     def interrupt(t: float, _total: float) -> None:
         if t > 5.0:
+            stopped_at.append(t)
             raise KeyboardInterrupt
 
     import rvzcli.studies.runs as runs
@@ -264,5 +266,6 @@ def test_interrupted_run_leaves_a_parsable_tlog_and_an_incomplete_marker(tmp_pat
     assert not (run_dir / "metrics.csv").exists()
     messages = read_tlog(run_dir / "run.tlog")
     assert len(messages) > 100
-    assert math.isclose(max(m.time_boot_ms for m in messages if hasattr(m, "time_boot_ms")) / 1000,
-                        6.0, abs_tol=1.0)
+    # every packet up to the interruption (progress is reported after each stretch the engine wrote)
+    last = max(m.time_boot_ms for m in messages if hasattr(m, "time_boot_ms")) / 1000
+    assert stopped_at and math.isclose(last, stopped_at[0], abs_tol=0.021)

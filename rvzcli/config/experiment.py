@@ -26,7 +26,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import tomlkit
 
-from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, Derived, Section
+from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, ControllerPlacement, Derived, Section
 from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
@@ -64,6 +64,7 @@ class LinkSpec:
     ugv_controller_id: int
     lost_link_timeout_s: float  # rvz serve: hold after this long without an obeyed setpoint
     lost_link_brake_1_s: float  # rvz serve: the UAV's braking gain k while holding, a = -k v
+    controller_placement: ControllerPlacement = ControllerPlacement.SEPARATE  # their own systems, or onboard
 
     @property
     def tick_s(self) -> float:
@@ -200,6 +201,8 @@ class Experiment:
         the vehicle's own `controller_id` for its consensus controller."""
         uav, ugv = self.pairs[pair_index]
         step, li = IDS_PER_PAIR * pair_index, self.link
+        if li.controller_placement is ControllerPlacement.ONBOARD:  # on the companion computers (component 191)
+            return ControllerIds(ugv.system_id, uav.system_id, ugv.system_id)
         return ControllerIds(
             li.joint_controller_id + step,
             uav.controller_id if uav.controller_id is not None else li.uav_controller_id + step,
@@ -425,7 +428,8 @@ def _check_system_ids(exp: Experiment, uav_labels: Sequence[str], ugv_labels: Se
     ids = [(f"[{label}] system_id", u.system_id) for label, u in zip(uav_labels, exp.uavs, strict=True)]
     ids += [(f"[{label}] system_id", g.system_id) for label, g in zip(ugv_labels, exp.ugvs, strict=True)]
     ugv_label = {g.system_id: label for label, g in zip(ugv_labels, exp.ugvs, strict=True)}
-    for p, (uav, ugv) in enumerate(exp.pairs):
+    onboard = exp.link.controller_placement is ControllerPlacement.ONBOARD  # they share their vehicles' ids
+    for p, (uav, ugv) in enumerate([] if onboard else exp.pairs):
         own = {"uav": (uav.controller_id, uav_labels[p]), "ugv": (ugv.controller_id, ugv_label[ugv.system_id])}
         for role, value in exp.controller_ids(p)._asdict().items():
             override, label = own.get(role, (None, ""))

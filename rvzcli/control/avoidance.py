@@ -48,6 +48,8 @@ def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: floa
     fx = fy = fz = 0.0
     for i in range(obstacles.shape[0]):
         ox, oy, oz, r = obstacles[i, 0], obstacles[i, 1], obstacles[i, 2], obstacles[i, 3]
+        if abs(x - ox) >= q + max(r, r * r):  # d >= |x - x_o| - max(r, r^2) >= q: out of range (exact)
+            continue
         d = clearance(x - ox, y - oy, z - oz, r, paper_clearance)  # eq. (11)
         if not 0.0 < d < q:
             continue

@@ -438,23 +438,28 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
 @njit(cache=True, _nrt=False)
 def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray) -> int:
     """Least clearances |p - p_o| - r (math.dist, as CPython) into minc; returns obstacle * n +
-    vehicle of the first collision (obstacles in order, then vehicles), or -1."""
+    vehicle of the first collision in the order obstacles, then vehicles (the smallest such code), or -1."""
     hit = -1
     n = vi.shape[0]
-    for i in range(obs.shape[0]):
-        ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3]
-        for v in range(n):
-            x, y, z = position(vf, vi, v)
-            dx, dy, dz = x - ox, y - oy, z - oz
-            # a plain square root (within 3 ulp of the exact norm) first rules out the common case,
-            # no new least clearance and no collision, without the exact norm's cost
+    for v in range(n):
+        x, y, z = position(vf, vi, v)
+        for i in range(obs.shape[0]):
+            ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3]
+            dx = x - ox
+            # |dx| - r and then a plain square root (within 3 ulp of the exact norm) rule out the common
+            # cases, no new least clearance and no collision, without the exact norm's cost (a fleet has
+            # many vehicles far from most obstacles: the first test is one subtraction)
+            lower = abs(dx) - r
+            if lower >= minc[v, i] and lower >= 0.0:
+                continue
+            dy, dz = y - oy, z - oz
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
             if lower >= minc[v, i] and lower >= 0.0:
                 continue
             c = norm3(dx, dy, dz) - r
             if c < minc[v, i]:
                 minc[v, i] = c
-            if c < 0.0 and hit < 0:
+            if c < 0.0 and (hit < 0 or i * n + v < hit):
                 hit = i * n + v
     return hit
 
