@@ -132,7 +132,8 @@ def simulate(
     per_call = max(1, min(n_ticks, round(TICKS_PER_CALL_S / tick_s)))
     run = EngineRun(exp, plugin, tlog, per_call)
     w = run.world
-    T.check_clearance(w.vf, w.vi, w.minc, w.obstacles)  # the start counts for the least clearances too
+    T.check_termination(w, 0.0)  # the start counts for the least clearances too
+    w.gi[GlobalInts.termination] = RUNNING  # (a start inside an obstacle is refused by the schema)
     if transport is not None:
         transport.start(run)
     stepped = transport is not None or (plugin is not None and not plugin.compiled)

@@ -56,6 +56,7 @@ class RunMetrics:
     collision: str | None = None
     detail: str | None = None  # where the termination happened, when the message alone does not say
     pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
+    clearance_to_any: bool = False  # min_clearance_* hold one value, to the nearest obstacle (several pairs)
 
     def rows(self) -> list[Metric]:
         """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
@@ -95,6 +96,12 @@ class RunMetrics:
                    "horizontal UAV-UGV distance at the end"),
             Metric("final_uav_altitude_m", self.final_uav_altitude_m, "m", "UAV altitude at the end"),
         ]
+        if self.clearance_to_any:  # several pairs: one figure per vehicle, to the nearest obstacle
+            rows.append(Metric("min_clearance_uav_m", self.min_clearance_uav_m[0], "m",
+                               "least |p_a - p_o| - r over the run and every obstacle"))
+            rows.append(Metric("min_clearance_ugv_m", self.min_clearance_ugv_m[0], "m",
+                               "least |p_g - p_o| - r over the run and every obstacle (UGV at z = 0)"))
+            return rows
         for i, c in enumerate(self.min_clearance_uav_m):
             rows.append(Metric(f"min_clearance_uav_obstacle{i + 1}_m", c, "m",
                                f"least |p_a - p_o{i + 1}| - r over the run"))

@@ -121,7 +121,7 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
         final_uav_altitude_m=pa[2],
         min_clearance_uav_m=tuple(float(c) for c in w.minc[a, :n_obs]),
         min_clearance_ugv_m=tuple(float(c) for c in w.minc[g, :n_obs]),
-        collision=_collision(run),
+        collision=_collision(run), clearance_to_any=w.pi.shape[0] > 1,
     )
 
 

@@ -428,7 +428,8 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
         x, y, z = position(vf, vi, v)
         if abs(x) > bound or abs(y) > bound or abs(z) > bound:
             return finish(w, DIVERGED, v, -1, t)
-    hit = check_clearance(vf, vi, w.minc, w.obstacles)
+    hit = check_clearance(vf, vi, w.minc, w.obstacles) if w.minc.shape[1] == w.obstacles.shape[0] else \
+        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs)
     if hit >= 0:
         n = vi.shape[0]
         return finish(w, COLLISION, hit % n, hit // n, t)
@@ -459,6 +460,33 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
             c = norm3(dx, dy, dz) - r
             if c < minc[v, i]:
                 minc[v, i] = c
+            if c < 0.0 and (hit < 0 or i * n + v < hit):
+                hit = i * n + v
+    return hit
+
+
+@njit(cache=True, _nrt=False)
+def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray, order: np.ndarray,
+                        xs: np.ndarray) -> int:
+    """Several pairs: each vehicle's least clearance to any obstacle (minc[v, 0]), and the first
+    collision as check_clearance names it. Only obstacles whose x lies within the vehicle's least
+    clearance so far plus the largest radius can come closer: found by bisection in x (order / xs),
+    so the cost per step grows with the vehicles, not with vehicles x obstacles."""
+    hit = -1
+    n = vi.shape[0]
+    reach = 0.0
+    for i in range(obs.shape[0]):
+        reach = max(reach, obs[i, 3])
+    for v in range(n):
+        x, y, z = position(vf, vi, v)
+        best = minc[v, 0]
+        lo = np.searchsorted(xs, x - (best + reach), side="left") if math.isfinite(best) else 0
+        hi = np.searchsorted(xs, x + (best + reach), side="right") if math.isfinite(best) else xs.shape[0]
+        for j in range(lo, hi):
+            i = order[j]
+            c = norm3(x - obs[i, 0], y - obs[i, 1], z - obs[i, 2]) - obs[i, 3]
+            if c < minc[v, 0]:
+                minc[v, 0] = c
             if c < 0.0 and (hit < 0 or i * n + v < hit):
                 hit = i * n + v
     return hit

@@ -50,7 +50,7 @@ DESCENT_STARTED_TEXT = "rvz: descent started"  # a controller's STATUSTEXT in th
 PARAM_COLUMNS = max(uav_autopilot.PARAMS_SIZE, ugv_autopilot.PARAMS_SIZE)
 
 World = namedtuple("World", [
-    "vf", "vi", "vp", "minc", "obstacles", "allowed", "by_sysid",
+    "vf", "vi", "vp", "minc", "obstacles", "order", "xs", "allowed", "by_sysid",
     "ci", "heard", "targets", "known", "cparams", "memory", "out",
     "listen_start", "listen_ctrl", "listen_slot",
     "pi", "pf", "g", "gi", "plane", "text",
@@ -58,7 +58,8 @@ World = namedtuple("World", [
     "hb_h", "hb_t", "lpn_h", "lpn_t", "att_h", "att_t", "gpi_h", "gpi_t", "spt_h", "spt_t", "st_h", "st_t",
 ])
 """The engine's arrays (layouts in rvzcli.engine.layout). Per vehicle: vf / vi / vp (state and
-bookkeeping, parameters), minc (least clearance per obstacle); per controller role instance: ci,
+bookkeeping, parameters), minc (least clearance per obstacle with one pair; with several, to any
+obstacle: order / xs, the obstacles' indices and x sorted by x, find the near ones); per controller role instance: ci,
 heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, memory, out; who hears
 whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
@@ -118,8 +119,11 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     n_ctrl = ci.shape[0]
     per_tick = 4 * n + n_ctrl * (2 + MAX_SLOTS)  # packets a tick can make at most
     tbuf = np.zeros(max(1, ticks_per_call * per_tick * (8 + msg.MAX_PACKET) if write_tlog else 1), np.uint8)
+    order = np.argsort(obstacles[:, 0], kind="stable").astype(np.int64) if len(exp.obstacles) else np.zeros(0, np.int64)
+    columns = max(1, len(exp.obstacles)) if len(pairs) == 1 else 1  # several pairs: to any obstacle
     world = World(
-        vf, vi, vp, np.full((n, max(1, len(exp.obstacles))), math.inf), obstacles, allowed, by_sysid,
+        vf, vi, vp, np.full((n, columns), math.inf), obstacles, order, np.ascontiguousarray(obstacles[order, 0]),
+        allowed, by_sysid,
         ci, heard, targets, np.full((n_ctrl, MAX_SLOTS, len(Known)), math.nan), cparams, memory,
         np.zeros((n_ctrl, MAX_SLOTS, 6)), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
         tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
@@ -262,5 +266,5 @@ def sample_world() -> World:
     f1, f2, f3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
     i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
     u1 = np.zeros(0, np.uint8)
-    return World(f2, i2, f2, f2, f2, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
+    return World(f2, i2, f2, f2, f2, i1, f1, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
                  i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, *([i1, i2] * 6))

@@ -42,6 +42,17 @@ def run_summary(result: RunResult, run_dir: Path | None) -> Table:
     table.add_row("outcome", Text(m.termination.value, style=style), "")
     if m.collision:
         table.add_row("collision", m.collision, "")
+    if m.pairs:  # several pairs: the run's landing time (the last UAV's), then a line per pair
+        table.add_row("landing time (last UAV)", _num(m.landing_time_s, 2), "s")
+        for i, pair in enumerate(m.pairs):
+            table.add_row(f"pair {i + 1}: landing / effort UGV, UAV / least clearance UAV, UGV",
+                          f"{_num(pair.landing_time_s, 2)} / {_num(pair.effort_ugv_total, 4)}, "
+                          f"{_num(pair.effort_uav_total, 4)} / {pair.min_clearance_uav_m[0]:.3f}, "
+                          f"{pair.min_clearance_ugv_m[0]:.3f}", "")
+        table.add_row("MAVLink packets (setpoints obeyed / refused)",
+                      f"{result.packets} ({result.setpoints_accepted} / {result.setpoints_rejected})", "")
+        table.caption = escape(f"written to {run_dir}") if run_dir is not None else None
+        return table
     rows: list[tuple[str, float | None, str, int]] = [
         ("landing time", m.landing_time_s, "s", 2),
         ("descent started", m.descent_start_s, "s", 2),
