@@ -64,7 +64,7 @@ class LinkSpec:
     ugv_controller_id: int
     lost_link_timeout_s: float  # rvz serve: hold after this long without an obeyed setpoint
     lost_link_brake_1_s: float  # rvz serve: the UAV's braking gain k while holding, a = -k v
-    controller_placement: ControllerPlacement = ControllerPlacement.SEPARATE  # their own systems, or onboard
+    controller_placement: ControllerPlacement | None = None  # None or SEPARATE: their own systems; ONBOARD
 
     @property
     def tick_s(self) -> float:

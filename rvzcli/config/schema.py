@@ -272,14 +272,14 @@ SCHEMA: tuple[Section, ...] = (
             "this + 3 (p - 1) unless its [[uav]] sets controller_id", paper="Fig. 2"),
         Key("ugv_controller_id", SYSTEM_ID, "", "system id of pair 1's UGV consensus controller; pair p gets "
             "this + 3 (p - 1) unless its [[ugv]] sets controller_id", paper="Fig. 2"),
-        Key("controller_placement", Choice(ControllerPlacement), "", '"separate": every controller is a MAVLink '
-            'system of its own (the ids above); "onboard": each runs on the companion computer of a vehicle it '
-            "commands (that vehicle's system id, component 191; the joint one on the UGV), so a link's 255 "
-            "system ids carry up to 127 pairs instead of 51", default=ControllerPlacement.SEPARATE),
         Key("lost_link_timeout_s", NUMBER, "s", "rvz serve: a vehicle holds after this long without an obeyed "
             "setpoint", check=POSITIVE),
         Key("lost_link_brake_1_s", NUMBER, "1/s", "rvz serve: while holding, the UAV brakes with a = -k v "
             "(this is k); the UGV stops", check=POSITIVE),
+        Key("controller_placement", Choice(ControllerPlacement), "", '"separate": every controller is a MAVLink '
+            'system of its own (the ids above); "onboard": each runs on the companion computer of a vehicle it '
+            "commands (that vehicle's system id, component 191; the joint one on the UGV), so a link's 255 "
+            "system ids carry up to 127 pairs instead of 51", default=Derived("separate")),
     ), doc="The MAVLink link: rates and the controllers' system ids."),
     Section("uav", (
         Key("position_m", VEC3, "m", "start position; z > 0 (above the ground)", paper="p_a0 (Sec. IV-B)"),
