@@ -13,7 +13,7 @@ import scipy.linalg
 from conftest import EXPERIMENTS, scenario
 from rvzcli.analysis.files import write_keys
 from rvzcli.analysis.joint_design import JointDesignError, design_joint, parse_weights
-from rvzcli.analysis.linear import consensus_loop, joint_loop
+from rvzcli.analysis.linear import consensus_loop
 from rvzcli.analysis.poles import (
     PoleInfo,
     PolePlacementError,
@@ -25,7 +25,6 @@ from rvzcli.analysis.poles import (
 from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, Verdict, run_warning, stability_report
 from rvzcli.config.experiment import ExperimentError, load_experiment
 from rvzcli.control.consensus import ConsensusGains
-from rvzcli.control.joint import JOINT_A, JOINT_B
 from rvzcli.engine.loop import ControllerChoice
 
 PAPER = ConsensusGains(0.03, 0.034, 0.04, 0.2)
@@ -121,20 +120,65 @@ def test_pole_descriptions():
 # ----------------------------------------------------------------------------------------- joint
 
 
-def test_joint_design_is_the_lqr_of_the_joint_plant():
-    design = design_joint((1.0, 1.0), (63.48, 137.43), 0.045)
-    k = np.array(design.gain)
-    q, r = np.diag([1.0, 1.0]), np.diag([63.48, 137.43])
-    p = scipy.linalg.solve_continuous_are(JOINT_A, JOINT_B, q, r)
-    # the Riccati residual with this gain vanishes: A'P + PA - P B R^-1 B' P + Q = 0, K = R^-1 B' P
-    assert k == pytest.approx(np.linalg.solve(r, JOINT_B.T @ p), abs=1e-12)
-    without = np.linalg.eigvals(JOINT_A - JOINT_B @ k)
-    assert np.sort_complex(np.array(design.poles_without_k_r)) == pytest.approx(np.sort_complex(without))
-    with_kr = joint_loop(design.gain, 0.045).poles
-    assert np.sort_complex(np.array(design.poles_with_k_r)) == pytest.approx(np.sort_complex(with_kr))
+# The joint per-axis plant written out here from eq. (13), independently of rvzcli: state [e, xdot_a] with
+# e = x_a - x_g; inputs [v_g, v_a] (UGV velocity, UAV acceleration): de/dt = xdot_a - v_g, d(xdot_a)/dt = v_a.
+PLANT_A = np.array([[0.0, 1.0], [0.0, 0.0]])
+PLANT_B = np.array([[-1.0, 0.0], [0.0, 1.0]])
+PAPER_Q, RVZ_R = (1.0, 1.0), (63.48, 137.43)
+
+
+def lqr_cost(k: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
+    """E[J] = trace(W) over x0 with identity covariance, J = int (x'Qx + u'Ru) dt under u = -Kx; inf if unstable."""
+    closed = PLANT_A - PLANT_B @ k
+    if max(np.linalg.eigvals(closed).real) >= 0:
+        return math.inf
+    w = scipy.linalg.solve_continuous_lyapunov(closed.T, -(q + k.T @ r @ k))
+    return float(np.trace(w))
+
+
+@pytest.mark.parametrize(("q_diag", "r_diag"), [(PAPER_Q, RVZ_R), ((2.0, 0.5), (1.0, 3.0)), ((1.0, 1.0), (0.1, 10.0))])
+def test_joint_gain_solves_the_riccati_equation_of_the_hand_written_plant(q_diag, r_diag):
+    k = np.array(design_joint(q_diag, r_diag, 0.045).gain)
+    q, r = np.diag(q_diag), np.diag(r_diag)
+    # K = R^-1 B' P with B invertible gives P = B'^-1 R K; it must be the stabilising solution of the ARE
+    p = np.linalg.solve(PLANT_B.T, r @ k)
+    assert p == pytest.approx(p.T, abs=1e-9)
+    assert min(np.linalg.eigvalsh((p + p.T) / 2)) > 0
+    residual = PLANT_A.T @ p + p @ PLANT_A - p @ PLANT_B @ np.linalg.inv(r) @ PLANT_B.T @ p + q
+    assert np.abs(residual).max() < 1e-9 * max(1.0, np.abs(q).max())
+    assert max(np.linalg.eigvals(PLANT_A - PLANT_B @ k).real) < 0
+
+
+def test_joint_gain_costs_less_than_every_nearby_gain():
+    """Brute force: the LQR gain minimises the quadratic cost; perturbing any entry by 1 % or 10 % raises it."""
+    q, r = np.diag(PAPER_Q), np.diag(RVZ_R)
+    k = np.array(design_joint(PAPER_Q, RVZ_R, 0.045).gain)
+    best = lqr_cost(k, q, r)
+    p = np.linalg.solve(PLANT_B.T, r @ k)
+    assert best == pytest.approx(np.trace(p), rel=1e-9)  # the optimal cost is x0' P x0
+    rng = np.random.default_rng(16)
+    directions = [np.eye(4)[i].reshape(2, 2) for i in range(4)] + [rng.normal(size=(2, 2)) for _ in range(20)]
+    for d in directions:
+        for scale in (0.01, 0.1, -0.01, -0.1):
+            assert lqr_cost(k + scale * np.abs(k).max() * d / np.abs(d).max(), q, r) > best
+
+
+def test_joint_poles_are_those_of_eq_13_and_14_written_out():
+    design = design_joint(PAPER_Q, RVZ_R, 0.045)
+    (k11, k12), (k21, k22) = design.gain
+    assert np.sort_complex(np.array(design.poles_without_k_r)) == pytest.approx(
+        np.sort_complex(np.linalg.eigvals(PLANT_A - PLANT_B @ np.array(design.gain))))
+    k_r = 0.045
+    # state [e, e_r, xdot_a]: v_g = -(k11 e + k12 xdot_a) + K_r e_r, v_a = -(k21 e + k22 xdot_a);
+    # de/dt = xdot_a - v_g, de_r/dt = -v_g, d(xdot_a)/dt = v_a
+    v_g = np.array([-k11, k_r, -k12])
+    v_a = np.array([-k21, 0.0, -k22])
+    a3 = np.vstack([np.array([0.0, 0.0, 1.0]) - v_g, -v_g, v_a])
+    assert np.sort_complex(np.array(design.poles_with_k_r)) == pytest.approx(
+        np.sort_complex(np.linalg.eigvals(a3)), abs=1e-12)
     assert all(pole.real < 0 for pole in (*design.poles_without_k_r, *design.poles_with_k_r))
     # with K_r = 0 the e_r state is only driven, never fed back: a pole at 0 joins the 2x2 loop's
-    zero = design_joint((1.0, 1.0), (63.48, 137.43), 0.0)
+    zero = design_joint(PAPER_Q, RVZ_R, 0.0)
     assert max(p.real for p in zero.poles_with_k_r) == pytest.approx(0.0, abs=1e-12)
 
 
