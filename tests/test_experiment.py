@@ -93,9 +93,13 @@ def test_bad_experiment_file_is_one_clear_line_and_exit_2(tmp_path: Path, case: 
 
 def test_missing_and_unreadable_files(tmp_path: Path):
     runner = CliRunner()
-    missing = runner.invoke(app, ["simulate", str(tmp_path / "nope.toml")])
-    assert missing.exit_code == 2 and "no such file" in missing.output
+    missing = runner.invoke(app, ["simulate", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "r1")])
+    assert missing.exit_code == 2
+    assert missing.output == f"error: {tmp_path / 'nope.toml'}: no such file\n"  # one line, naming the file
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"\xff\xfe\x00garbage")
-    result = runner.invoke(app, ["simulate", str(binary)])
+    result = runner.invoke(app, ["simulate", str(binary), "--out", str(tmp_path / "r2")])
     assert result.exit_code == 2 and "Traceback" not in result.output
+    (line,) = result.output.splitlines()
+    assert line.startswith(f"error: {binary}: cannot read:") and "utf-8" in line
+    assert not (tmp_path / "r1").exists() and not (tmp_path / "r2").exists()
