@@ -16,7 +16,6 @@ from typer.testing import CliRunner
 from conftest import scenario
 from rvzcli.analysis.poles import PoleInfo, consensus_poles
 from rvzcli.cli import app
-from rvzcli.control.consensus import ConsensusGains
 from rvzcli.engine.loop import ControllerChoice
 from rvzcli.studies.sweep import PLAN_FILE, TABLE_FILE
 from rvzcli.studies.tradeoff import (
@@ -136,11 +135,27 @@ def test_tradeoff_command_end_to_end(tmp_path: Path):
     assert refused.exit_code == 2 and "drop --duration" in refused.output
 
 
-def test_base_gains_are_labelled_as_the_papers_only_when_they_are():
+def base_consensus_tags(exp) -> dict[str, str]:
+    (first,) = [r for r in tradeoff_runs(exp, ConsensusFamily(count=0), JointFamily(0, (1, 1), 0))
+                if r.controller is ControllerChoice.CONSENSUS]
+    return first.tags
+
+
+@pytest.mark.parametrize("key", ["k1", "k2", "k3", "k4"])
+def test_base_gains_are_labelled_as_the_papers_only_when_they_are(key: str):
     exp = scenario(1)
-    assert tradeoff_runs(exp, ConsensusFamily(count=0), JointFamily(0, (1, 1), 0))[0].tags["design"] == \
-        "paper's gains"
-    other = dataclasses.replace(exp, consensus=dataclasses.replace(exp.consensus, k1=0.05))
-    assert ConsensusGains(other.consensus.k1, 0.034, 0.04, 0.2) != PAPER_CONSENSUS_GAINS
-    assert tradeoff_runs(other, ConsensusFamily(count=0), JointFamily(0, (1, 1), 0))[0].tags["design"] == \
-        "file's gains"
+    tags = base_consensus_tags(exp)
+    # the paper's gains of Sec. IV, typed here: K1 0.03, K2 0.034, K3 0.04, K4 0.2
+    assert (exp.consensus.k1, exp.consensus.k2, exp.consensus.k3, exp.consensus.k4) == (0.03, 0.034, 0.04, 0.2)
+    assert tags["design"] == "paper's gains" and tags["base"] == "yes"
+    assert tags["gains"] == "K1=0.03 K2=0.034 K3=0.04"  # K4 is held fixed by the family
+    # any one gain changed, even slightly, is the file's own design
+    changed = getattr(exp.consensus, key) * 1.01
+    other = dataclasses.replace(exp, consensus=dataclasses.replace(exp.consensus, **{key: changed}))
+    other_tags = base_consensus_tags(other)
+    assert other_tags["design"] == "file's gains"
+    if key != "k4":
+        assert f"{key.upper()}={changed:.4g}" in other_tags["gains"].split()
+    # a change elsewhere in the file (p_r) leaves the gains the paper's
+    moved = dataclasses.replace(exp, rendezvous=dataclasses.replace(exp.rendezvous, point_m=(5.0, 4.0, 0.5)))
+    assert base_consensus_tags(moved)["design"] == "paper's gains"
