@@ -46,6 +46,21 @@ def test_tune_consensus_recovers_the_paper_gains():
     assert [round(float(lines[k]), 4) for k in ("K1", "K2", "K3", "K4")] == [0.03, 0.034, 0.04, 0.2]
 
 
+def consensus_poles_printed(output: str) -> list[complex]:
+    """The pole column of `rvz stability`'s consensus table, sorted by real then imaginary part."""
+    lines = output.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.strip().startswith("consensus: eq. (22)"))
+    end = next(i for i, ln in enumerate(lines) if i > start and ln.strip().startswith("joint:"))
+    poles = []
+    for line in lines[start:end]:
+        first = line.split()[0] if line.split() else ""
+        try:
+            poles.append(complex(first))
+        except ValueError:
+            continue
+    return sorted(poles, key=lambda p: (p.real, p.imag))
+
+
 def test_tune_consensus_writes_the_file(tmp_path: Path):
     path = tmp_path / "exp.toml"
     path.write_text((EXPERIMENTS / "scenario1.toml").read_text())
@@ -56,8 +71,14 @@ def test_tune_consensus_writes_the_file(tmp_path: Path):
     text = path.read_text()
     assert "# rvz tune consensus --poles=-0.2+0.2j,-0.2-0.2j,-0.05 --k4=0.25" in text
     assert "# paper: p_a0" in text  # other comments kept
+    # by hand: (s + 0.05)((s + 0.2)^2 + 0.2^2) = s^3 + 0.45 s^2 + 0.1 s + 0.004, and eq. (23) with K4 = 0.25:
+    # K3 = c1 - K4 (c2 - K4) = 0.05, K2 = c0 / K3 = 0.08, K1 = c2 - K4 - K2 = 0.12
+    assert (exp.consensus.k1, exp.consensus.k2, exp.consensus.k3) == pytest.approx((0.12, 0.08, 0.05), abs=1e-12)
     stability = invoke("stability", str(path))
-    assert "-0.05" in stability.output and "consensus: stable" in stability.output
+    assert stability.exit_code == 0
+    assert consensus_poles_printed(stability.output) == pytest.approx(
+        sorted([-0.05, complex(-0.2, 0.2), complex(-0.2, -0.2)], key=lambda p: (p.real, p.imag)), abs=1e-5)
+    assert "consensus: stable (slowest pole -0.05 1/s, time constant 20 s)" in stability.output
 
 
 @pytest.mark.parametrize(("args", "message"), [
