@@ -5,19 +5,18 @@ from __future__ import annotations
 import itertools
 import math
 import socket
-import threading
 import time
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import common as M
 from typer.testing import CliRunner
-from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, ScriptedController, encoder, setpoint, start_run
+from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, Hold, ScriptedController, encoder, setpoint, start_run
 
 from conftest import scenario, shortened
 from rvzcli.cli import app
 from rvzcli.engine.loop import ControllerChoice, simulate
-from rvzcli.live.transport import LiveOptions, Pacing
+from rvzcli.live.transport import LiveOptions, LiveTransport, Pacing
 from rvzcli.studies.runs import read_metrics
 
 runner = CliRunner()
@@ -56,12 +55,15 @@ class GroundStation:
 
 @pytest.fixture()
 def live_run(tmp_path):
-    """A 6 s scenario-1 run at 10x real time, streamed to a ground station that asks for things."""
+    """A 6 s scenario-1 run at 10x real time, streamed to a ground station that asks for things.
+
+    The run holds its simulated time at 1 s until the ground station has sent every request, so they are
+    all taken in at t = 1 s and answered within the run, however loaded the machine is."""
     exp = shortened(scenario(1), 6.0)
     gcs = GroundStation()
+    hold = Hold(at_s=1.0)
     run = start_run(exp, tmp_path / "live", LiveOptions(Pacing.REALTIME, speed=10.0),
-                    ControllerChoice.CONSENSUS, peer=("127.0.0.1", gcs.port))
-    t0 = time.monotonic()
+                    ControllerChoice.CONSENSUS, peer=("127.0.0.1", gcs.port), hold=hold)
     both = lambda: {m.get_srcSystem() for m in gcs.messages if m.get_type() == "HEARTBEAT"} >= {UAV, UGV}  # noqa: E731
     gcs.receive_until(both, 10.0)
     assert both(), "no heartbeat from both vehicles"
@@ -73,17 +75,17 @@ def live_run(tmp_path):
     gcs.send(gcs.mav.request_data_stream_encode(UGV, 1, M.MAV_DATA_STREAM_POSITION, 5, 1).pack(gcs.mav))
     gcs.send(gcs.mav.mission_request_list_encode(UGV, 1).pack(gcs.mav))
     gcs.send(setpoint(gcs.mav, UAV, 0, (5.0, 0.0, 0.0)))  # a ground station may not fly the UAV
+    hold.release.set()
     ended = lambda: len([m for m in gcs.messages if m.get_type() == "HEARTBEAT"  # noqa: E731
                          and m.system_status == M.MAV_STATE_POWEROFF]) == 2
     gcs.receive_until(ended, 20.0)
     result = run.join()
-    wall = time.monotonic() - t0
     gcs.conn.close()
-    return exp, result, run, gcs, None, wall
+    return exp, result, run, gcs
 
 
 def test_a_pymavlink_client_sees_two_vehicles_with_positions_updating(live_run):
-    exp, result, _, gcs, _, wall = live_run
+    exp, result, _, gcs = live_run
     kinds = {m.get_srcSystem(): (m.type, m.autopilot) for m in gcs.messages if m.get_type() == "HEARTBEAT"}
     assert kinds == {UAV: (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_GENERIC),
                      UGV: (M.MAV_TYPE_GROUND_ROVER, M.MAV_AUTOPILOT_GENERIC)}
@@ -100,15 +102,57 @@ def test_a_pymavlink_client_sees_two_vehicles_with_positions_updating(live_run):
         assert last.y == pytest.approx(row[1 if truth == "uav" else 4], abs=1e-5)
         sys_status = gcs.of(system, "SYS_STATUS")
         assert len(sys_status) == pytest.approx(exp.sim.duration_s, abs=1)  # 1 Hz
-    assert wall >= exp.sim.duration_s / 10.0 * 0.95  # paced at 10x real time, not faster
     # streaming changed nothing in the run itself
     reference = simulate(exp, ControllerChoice.CONSENSUS)
     assert [r[:7] for r in result.timeseries] == [r[:7] for r in reference.timeseries]
     assert result.metrics.landing_time_s == reference.metrics.landing_time_s
 
 
+class SteppedClock:
+    """A wall clock for LiveTransport that moves only when the transport waits on its port."""
+
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+class WaitingPort:
+    """Stands in for the UDP port: nothing arrives, and waiting `timeout_s` advances the clock by it."""
+
+    def __init__(self, clock: SteppedClock) -> None:
+        self.clock = clock
+        self.peers: list = []
+        self.waits: list[float] = []
+
+    def receive(self, timeout_s: float) -> list:
+        self.waits.append(timeout_s)
+        self.clock.now_s += max(timeout_s, 0.0)
+        return []
+
+
+@pytest.mark.parametrize("speed", [1.0, 10.0, 40.0])
+def test_realtime_pacing_ends_each_tick_at_its_wall_clock_time(speed: float):
+    """Tick k (simulated t_k) ends at wall time (t_k + tick) / speed after the start; a late tick does not
+    wait (the schedule is absolute, so lateness is caught up, never accumulated)."""
+    exp = shortened(scenario(1), 1.0)
+    clock = SteppedClock()
+    port = WaitingPort(clock)
+    transport = LiveTransport(exp, port, LiveOptions(Pacing.REALTIME, speed=speed), external=False, clock=clock)
+    transport.link = object()  # type: ignore[assignment]  # no vehicles are registered: nothing is sent
+    tick = exp.link.tick_s
+    for k in range(5):
+        assert transport.exchange(k * tick) == {}  # the in-process controllers command the vehicles
+        assert clock.now_s == pytest.approx((k + 1) * tick / speed, abs=1e-12)
+    clock.now_s += 1.0  # the machine stalled for a wall-clock second
+    port.waits.clear()
+    transport.exchange(5 * tick)
+    assert clock.now_s == pytest.approx(5 * tick / speed + 1.0) and all(w <= 0 for w in port.waits)
+
+
 def test_the_vehicles_answer_what_the_client_asks(live_run):
-    _, _, run, gcs, _, _ = live_run
+    _, _, run, gcs = live_run
     acks = {(m.get_srcSystem(), m.command): m for m in gcs.messages if m.get_type() == "COMMAND_ACK"}
     results = sorted(m.result for m in gcs.messages if m.get_type() == "COMMAND_ACK"
                      and m.command == M.MAV_CMD_REQUEST_MESSAGE)
@@ -195,12 +239,7 @@ def test_serve_with_signing_shows_the_refused_unsigned_setpoints_in_its_summary(
     unsigned = ScriptedController(("127.0.0.1", port), lambda ms, _: [
         setpoint(encoder(UAV_CTRL), UAV, ms, (0.0, 0.0, 0.0)), setpoint(encoder(UGV_CTRL), UGV, ms, (0.1, 0.0, 0.0))])
 
-    def controller() -> None:
-        time.sleep(0.5)  # rvz serve is listening by then
-        unsigned.run()
-
-    thread = threading.Thread(target=controller, daemon=True)
-    thread.start()
+    thread = unsigned.start()  # greets until rvz serve, started below, has bound its port and answers
     out = tmp_path / "run"
     result = invoke("serve", str(short_experiment_file), "--link", f"udpin:127.0.0.1:{port}", "--signing-key-file",
                     str(key_file), "--connect-timeout", "10", "--out", str(out), "-q")

@@ -6,13 +6,12 @@ import csv
 import math
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
-from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, ScriptedController, encoder, setpoint, start_run
+from udp_peers import UAV, UAV_CTRL, UGV, UGV_CTRL, Hold, ScriptedController, encoder, setpoint, start_run
 
 from conftest import EXPERIMENTS, ROOT, scenario, shortened
 from rvzcli.config.experiment import load_experiment
@@ -239,23 +238,34 @@ def test_without_the_key_every_setpoint_is_refused_and_the_vehicles_hold(tmp_pat
     assert {r["ugv_x_m"] for r in rows} == {repr(0.0)}  # never moved
 
 
-def test_realtime_mode_paces_the_run_and_applies_a_late_answer_at_the_next_tick(tmp_path):
+def test_realtime_mode_applies_a_late_answer_at_the_next_tick(tmp_path):
+    """The answer to the tick at 500 ms is held back until the next tick's telemetry has arrived, so it misses
+    its tick whatever the machine's load, and is obeyed at the next one. The run holds at 0.9 s until the
+    controller has answered the 880 ms tick, so every answer up to it is in before the run ends."""
     exp = shortened(scenario(1), 1.0)
-    run = start_run(exp, tmp_path / "realtime", LiveOptions(Pacing.REALTIME, speed=1.0, connect_timeout_s=20.0))
+    hold = Hold(at_s=0.9)
+    run = start_run(exp, tmp_path / "realtime", LiveOptions(Pacing.REALTIME, speed=1.0, connect_timeout_s=20.0),
+                    hold=hold)
+    held: list[bytes] = []
 
-    def slow_once(ms: int, latest) -> list[bytes]:
+    def late_once(ms: int, latest) -> list[bytes]:
+        if ms >= 880:
+            hold.release.set()  # the answers to every earlier tick have been sent
         if ms == 500:
-            time.sleep(1.5 * exp.link.tick_s)  # this answer misses its tick
-        return hover_and_drive(ms, latest)
+            held.extend(hover_and_drive(ms, latest))  # sent only with the 520 ms answer
+            return []
+        out = [*held, *hover_and_drive(ms, latest)]
+        held.clear()
+        return out
 
-    started = time.monotonic()
-    ScriptedController(run.address, slow_once).start()
+    controller = ScriptedController(run.address, late_once)
+    controller.start()
     result = run.join()
-    wall = time.monotonic() - started
     m = read_metrics(run.run_dir)
-    assert wall >= exp.sim.duration_s * 0.95  # one simulated second took a wall-clock second
     for name in ("uav", "ugv"):
         assert int(m[f"setpoints_late_{name}"]) >= 1
-        assert m[f"setpoints_refused_{name}_out_of_order"] == "0"
-    ticks = len(read_rows(run.run_dir))
-    assert 2 * (ticks - 2) <= result.setpoints_accepted <= 2 * ticks  # the last answers may miss the end
+        refused = [k for k in m if k.startswith(f"setpoints_refused_{name}_")]
+        assert refused and all(m[k] == "0" for k in refused), {k: m[k] for k in refused}
+    # every whole packet received was either the controller's greeting heartbeat or an obeyed setpoint
+    assert result.setpoints_accepted == int(m["link_packets_in"]) - controller.greetings
+    assert result.setpoints_accepted >= 2 * 45  # both vehicles' answers to the ticks 0, 20, ..., 880 ms

@@ -3,6 +3,7 @@ external controller, and `rvz serve` / `rvz simulate --link` run in a background
 
 from __future__ import annotations
 
+import itertools
 import socket
 import threading
 import time
@@ -62,6 +63,7 @@ class Peer:
         self.sock.bind((LOOPBACK, 0))
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
+        self.greetings = 0  # heartbeats sent by greet()
 
     def send(self, data: bytes) -> None:
         self.sock.sendto(data, self.server)
@@ -77,6 +79,20 @@ class Peer:
             for message in self.parser.parse_buffer(data) or []:
                 if message.get_type() != "BAD_DATA":
                     yield message
+
+    def greet(self, hello: bytes, deadline: float, every_s: float = 0.2) -> list[mavlink2.MAVLink_message]:
+        """Send `hello` every `every_s` until a first datagram comes back (or the monotonic `deadline`);
+        its messages. No race with a server that binds its port later: the greeting is simply repeated."""
+        while (remaining := deadline - time.monotonic()) > 0:
+            self.send(hello)
+            self.greetings += 1
+            self.sock.settimeout(min(every_s, remaining))
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            return [m for m in self.parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        return []
 
     def close(self) -> None:
         self.sock.close()
@@ -94,6 +110,7 @@ class ScriptedController:
     answer: Answer
     timeout_s: float = 60.0
     ticks: int = 0
+    greetings: int = 0  # heartbeats sent before the server first answered
     received: list[mavlink2.MAVLink_message] = field(default_factory=list)
     finished: bool = False
 
@@ -101,12 +118,15 @@ class ScriptedController:
         peer = Peer(self.server)
         try:
             hb = encoder(UGV_CTRL)
-            peer.send(hb.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
-                                          0, 0, mavlink2.MAV_STATE_ACTIVE).pack(hb))
+            hello = hb.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
+                                        0, 0, mavlink2.MAV_STATE_ACTIVE).pack(hb)
+            deadline = time.monotonic() + self.timeout_s
+            first = peer.greet(hello, deadline)
+            self.greetings = peer.greetings
             latest: dict[int, mavlink2.MAVLink_message] = {}
             off: set[int] = set()
             answered = -1
-            for m in peer.messages(time.monotonic() + self.timeout_s):
+            for m in itertools.chain(first, peer.messages(deadline)):
                 self.received.append(m)
                 if m.get_type() == "HEARTBEAT" and m.system_status == mavlink2.MAV_STATE_POWEROFF:
                     off.add(m.get_srcSystem())
@@ -154,13 +174,37 @@ class BackgroundRun:
         return self.box["result"]  # type: ignore[return-value]
 
 
+@dataclass
+class Hold:
+    """Stop a run's simulated time at `at_s` until the test sets `release` (at most `timeout_s` of wall
+    clock): what a test sends meanwhile is taken in at that tick, however slow the machine is."""
+
+    at_s: float
+    release: threading.Event = field(default_factory=threading.Event)
+    reached: threading.Event = field(default_factory=threading.Event)
+    timeout_s: float = 30.0
+
+
+class HeldTransport(LiveTransport):
+    """LiveTransport whose exchange waits once, at the hold's simulated time, for the test's signal."""
+
+    hold: Hold | None = None
+
+    def exchange(self, time_s: float):  # type: ignore[override]
+        if self.hold is not None and time_s >= self.hold.at_s and not self.hold.reached.is_set():
+            self.hold.reached.set()
+            assert self.hold.release.wait(self.hold.timeout_s), "the test never released the run"
+        return super().exchange(time_s)
+
+
 def start_run(exp: Experiment, run_dir: Path, options: LiveOptions,
               choice: ControllerChoice | ExternalController = ExternalController.EXTERNAL,
-              peer: tuple[str, int] | None = None) -> BackgroundRun:
+              peer: tuple[str, int] | None = None, hold: Hold | None = None) -> BackgroundRun:
     """Listen on an ephemeral loopback port (or send to `peer`) and run in a background thread."""
     address = LinkAddress(Direction.OUT, *peer) if peer is not None else LinkAddress(Direction.IN, LOOPBACK, 0)
     port = UdpPort(address)
-    transport = LiveTransport(exp, port, options, external=choice is ExternalController.EXTERNAL)
+    transport = HeldTransport(exp, port, options, external=choice is ExternalController.EXTERNAL)
+    transport.hold = hold
     claimed = claim_directory(run_dir, force=False)
     box: dict[str, object] = {}
 
