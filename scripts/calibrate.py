@@ -11,7 +11,7 @@ Each open parameter is fitted to exactly one number of the paper, by bisection, 
    midpoint of the two controllers' scenario-1 UAV paths at that height, so it lies "on the UAV
    path right before it fully lands" (Sec. IV-C) for both controllers
 
-Run: python scripts/calibrate.py   (takes a few minutes; prints each step and the results)
+Run: .venv/bin/python scripts/calibrate.py   (a few seconds with the compiled engine; prints each step and the results)
 """
 
 from __future__ import annotations

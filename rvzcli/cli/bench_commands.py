@@ -1,4 +1,4 @@
-"""`rvz bench`: how fast rvz runs on this machine, against the targets of issue 6."""
+"""`rvz bench`: how fast rvz runs on this machine, against the targets in README, "Speed"."""
 
 from __future__ import annotations
 

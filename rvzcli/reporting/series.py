@@ -31,7 +31,7 @@ AERIAL_TYPES = frozenset({
 })
 GROUND_TYPES = frozenset({mavlink2.MAV_TYPE_GROUND_ROVER})
 
-# SET_POSITION_TARGET_LOCAL_NED type_mask: set bits mean "ignore" (NOTES section 2)
+# SET_POSITION_TARGET_LOCAL_NED type_mask: set bits mean "ignore" (MAVLink common.xml, POSITION_TARGET_TYPEMASK)
 _IGNORE_VELOCITY = 8 | 16 | 32
 _IGNORE_ACCELERATION = 64 | 128 | 256
 

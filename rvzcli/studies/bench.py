@@ -1,4 +1,4 @@
-"""The speed benchmark of issue 6: real-time factors, sweep throughput and where the time goes.
+"""The speed benchmark (README, "Speed"): real-time factors, sweep throughput and where the time goes.
 
 Figures, each printed against its target (the targets are for a 2-core machine):
 - a full scenario-1 consensus run with the MAVLink link and the tlog written: >= 300x real time;
