@@ -20,10 +20,8 @@ import numpy as np
 from rvzcli.analysis.gains import ConsensusGains, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import PoleInfo, consensus_poles, format_pole, sorted_poles
+from rvzcli.analysis.thresholds import BARELY_STABLE_RATE_1_S
 from rvzcli.config.experiment import Experiment
-
-BARELY_STABLE_RATE_1_S = 0.005
-"""A loop is 'barely stable' when its slowest pole's real part lies in (-0.005, 0) 1/s."""
 
 
 class Verdict(Enum):

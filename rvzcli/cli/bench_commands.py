@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from rvzcli.cli.common import console, err_console, user_errors
-from rvzcli.studies.bench import Engine, format_report, run_benchmark
+from rvzcli.studies.bench_options import Engine
 
 
 def bench_command(
@@ -23,9 +23,11 @@ def bench_command(
 ) -> None:
     """Time full scenario-1 runs (with and without the tlog), a sweep on every core, and a profile."""
     with user_errors():
-        report = run_benchmark(engine, repeats, sweep_runs, profile,
-                               say=lambda m: err_console.print(f"bench: {m}..."))
-    for line in format_report(report):
+        from rvzcli.studies import bench  # numba and the engine: only when timing
+
+        report = bench.run_benchmark(bench.Engine(engine.value), repeats, sweep_runs, profile,
+                                     say=lambda m: err_console.print(f"bench: {m}..."))
+    for line in bench.format_report(report):
         console.print(line, soft_wrap=True, markup=False)
 
 

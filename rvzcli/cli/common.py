@@ -38,9 +38,6 @@ def _one_line_warning(message: Warning | str, category: type[Warning], *_args: o
     err_console.print(f"[yellow]warning:[/] {escape(str(message))}", soft_wrap=True)
 
 
-warnings.showwarning = _one_line_warning  # type: ignore[assignment]
-
-
 def one_line_usage_error(error: click.ClickException) -> None:
     """A usage error found by typer/click (a value that is not a number, a missing argument, an
     unknown option) as one line, like rvz's own errors, instead of a framed panel."""
@@ -55,9 +52,13 @@ typer_rich_utils.rich_format_error = one_line_usage_error  # typer calls it for 
 
 @contextmanager
 def user_errors() -> Iterator[None]:
-    """Turn rvz's own errors and Ctrl-C into one line on stderr and an exit code."""
+    """Turn rvz's own errors and Ctrl-C into one line on stderr and an exit code; Python warnings
+    raised meanwhile are shown as one line each (the display is restored afterwards, so importing
+    the CLI changes nothing for other code)."""
     try:
-        yield
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warning  # type: ignore[assignment]
+            yield
     except RvzError as exc:
         raise fail(str(exc)) from None
     except KeyboardInterrupt:

@@ -9,14 +9,11 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from rvzcli.analysis.files import write_keys
-from rvzcli.analysis.joint_design import design_joint, parse_weights
-from rvzcli.analysis.poles import consensus_poles, format_pole, parse_poles, place_consensus_poles
-from rvzcli.analysis.report import consensus_gain_table, joint_gain_table, pole_table, verdict_text
-from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, stability_report
+from rvzcli.analysis.thresholds import BARELY_STABLE_RATE_1_S
 from rvzcli.cli.common import console, user_errors
-from rvzcli.config.experiment import load_experiment
 from rvzcli.core.errors import RvzError
+
+# numpy, scipy and the experiment files are imported when a command runs (see run_commands).
 
 tune_app = typer.Typer(help="Design controller gains: pole placement for the consensus controllers, "
                             "LQR for the joint controller.", no_args_is_help=True)
@@ -37,6 +34,10 @@ def tune_consensus_command(
 ) -> None:
     """Pole placement on eq. (23): K1, K2, K3 that give the consensus loop the chosen poles."""
     with user_errors():
+        from rvzcli.analysis.files import write_keys
+        from rvzcli.analysis.poles import consensus_poles, format_pole, parse_poles, place_consensus_poles
+        from rvzcli.analysis.report import consensus_gain_table, pole_table
+
         requested = parse_poles(poles)
         gains = place_consensus_poles(requested, k4)
         if write is not None:
@@ -65,6 +66,10 @@ def tune_joint_command(
 ) -> None:
     """LQR design of K_jc on the joint per-axis plant; its closed-loop poles with and without K_r."""
     with user_errors():
+        from rvzcli.analysis.files import write_keys
+        from rvzcli.analysis.joint_design import design_joint, parse_weights
+        from rvzcli.analysis.report import joint_gain_table, pole_table
+
         q_diag, r_diag = parse_weights(q, "q"), parse_weights(r, "r")
         design = design_joint(q_diag, r_diag, k_r)
         if write is not None:
@@ -86,6 +91,10 @@ def stability_command(
 ) -> None:
     """Closed-loop poles of every controller's linear model: damping, time constants, stability."""
     with user_errors():
+        from rvzcli.analysis.report import pole_table, verdict_text
+        from rvzcli.analysis.stability import stability_report
+        from rvzcli.config.experiment import load_experiment
+
         if not 0.0 <= margin < math.inf:  # also refuses NaN
             raise RvzError(f"--margin must be a finite rate >= 0 in 1/s, got {margin:g}")
         exp = load_experiment(experiment)

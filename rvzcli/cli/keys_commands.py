@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from rvzcli.cli.common import user_errors
-from rvzcli.config.reference import ReferenceFormat, render_reference
+from rvzcli.config.reference_format import ReferenceFormat
 
 
 def keys_command(
@@ -18,6 +18,8 @@ def keys_command(
 ) -> None:
     """Every experiment key: section, key, type, unit, default or required, meaning, paper equation."""
     with user_errors():
+        from rvzcli.config.reference import render_reference
+
         text = render_reference(fmt, sections or ())
     typer.echo(text, nl=False)
 

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.markup import escape
-from rich.table import Table
 
 from rvzcli.cli.common import (
     ForceOption,
@@ -20,15 +19,18 @@ from rvzcli.cli.common import (
     warn_line,
 )
 from rvzcli.cli.run_commands import resolve_experiment
-from rvzcli.config.experiment import Experiment
 from rvzcli.control.choice import EXTERNAL
 from rvzcli.core.errors import RvzError
-from rvzcli.engine.results import RunResult
-from rvzcli.link.signing import load_signing_key
-from rvzcli.live.transport import LiveOptions, LiveTransport, Pacing
-from rvzcli.live.udp import Direction, UdpPort, parse_link_address
-from rvzcli.reporting.tables import run_summary
-from rvzcli.studies.runs import default_directory, execute_run, output_directory
+from rvzcli.live.pacing import Pacing
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from rvzcli.config.experiment import Experiment
+    from rvzcli.engine.results import RunResult
+    from rvzcli.live.transport import LiveOptions, LiveTransport
+
+# The UDP link, the engine and the tables are imported when a command runs (see run_commands).
 
 DEFAULT_SERVE_LINK = "udpin:127.0.0.1:14555"
 
@@ -63,6 +65,10 @@ def run_over_link(
     """Open the UDP link, wait for a peer if listening, then run. An existing run at `out` (with
     `force`) is replaced only once this run has finished: a link that cannot open or a peer that
     never comes leaves it as it was."""
+    from rvzcli.live.transport import LiveTransport
+    from rvzcli.live.udp import Direction, UdpPort, parse_link_address
+    from rvzcli.studies.runs import default_directory, execute_run, output_directory
+
     address = parse_link_address(link)
     target = out if out is not None else default_directory("", exp.name, f"-{choice}")
     with output_directory(target, force, "run", warn_line) as run_dir, UdpPort(address) as port:
@@ -82,6 +88,8 @@ def run_over_link(
 
 
 def live_summary(result: RunResult, transport: LiveTransport, run_dir: Path) -> Table:
+    from rvzcli.reporting.tables import run_summary
+
     table = run_summary(result, run_dir)
     for label, value, unit in transport.summary_rows():
         table.add_row(label, value, unit)
@@ -93,6 +101,8 @@ def simulate_over_link(
     out: Path | None, force: bool, quiet: bool,
 ) -> None:
     """`rvz simulate --link`: the usual run, streamed live to the UDP peers."""
+    from rvzcli.live.transport import LiveOptions
+
     options = LiveOptions(Pacing.REALTIME, _positive("--speed", speed),
                           connect_timeout_s=_positive("--connect-timeout", connect_timeout))
     result, transport, run_dir = run_over_link(exp, controller, link, options, out, force, quiet)
@@ -128,6 +138,9 @@ def serve_command(
 ) -> None:
     """Run the plants and obey setpoints from an external controller over UDP; writes the usual run directory."""
     with user_errors():
+        from rvzcli.link.signing import load_signing_key
+        from rvzcli.live.transport import LiveOptions
+
         if mode is PacingChoice.LOCKSTEP and speed != 1.0:
             raise RvzError("--speed applies to --mode realtime only (lock-step runs as fast as the controller)")
         key = load_signing_key(signing_key_file) if signing_key_file is not None else None

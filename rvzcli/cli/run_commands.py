@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.markup import escape
 
-from rvzcli.analysis.stability import run_warning
 from rvzcli.cli.common import (
     ForceOption,
     QuietOption,
@@ -19,15 +18,15 @@ from rvzcli.cli.common import (
     user_errors,
     warn_line,
 )
-from rvzcli.config.experiment import Experiment, load_experiment, require_one_pair
-from rvzcli.config.scenarios import scenario_path
 from rvzcli.control import registry
 from rvzcli.control.choice import ControllerChoice
 from rvzcli.core.errors import RvzError
-from rvzcli.reporting.plot import write_comparison_plots
-from rvzcli.reporting.tables import comparison_table, run_summary
-from rvzcli.studies.compare import run_comparison
-from rvzcli.studies.runs import DEFAULT_ROOT, default_directory, execute_run, fresh_directory, output_directory
+
+if TYPE_CHECKING:
+    from rvzcli.config.experiment import Experiment
+
+# The commands import what they run (experiment files, the engine, tables, figures) when they run,
+# so `rvz --help` and the other commands do not load numpy, numba, pandas or matplotlib.
 
 
 class ObstacleSet(StrEnum):
@@ -46,6 +45,9 @@ def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None,
                        several_pairs: bool = False) -> Experiment:
     """An explicit file wins; otherwise the paper's scenario picked by the obstacle count. Only an
     in-process `rvz simulate` flies several pairs (live links and serve take one)."""
+    from rvzcli.config.experiment import load_experiment, require_one_pair
+    from rvzcli.config.scenarios import scenario_path
+
     if experiment is not None:
         if obstacles is not None:
             err_console.print(escape(f"note: --obstacles {obstacles.value} ignored; {experiment} defines the "
@@ -89,6 +91,10 @@ def simulate_command(
 ) -> None:
     """Run one experiment: writes run.tlog, metrics.csv, timeseries.csv and experiment.toml."""
     with user_errors():
+        from rvzcli.analysis.stability import run_warning
+        from rvzcli.reporting.tables import run_summary
+        from rvzcli.studies.runs import default_directory, execute_run, output_directory
+
         exp = resolve_experiment(experiment, obstacles, several_pairs=link is None)
         registry.get(controller)  # an unknown name or a broken plug-in file: one line, before anything is written
         warning = run_warning(exp, controller)
@@ -125,10 +131,16 @@ def compare_command(
     """Run both controllers on the paper's scenarios; print Tables I and II beside rvz's numbers."""
     scenarios = (1, 2) if scenario is ScenarioChoice.ALL else (int(scenario.value),)
     with user_errors():
+        from rvzcli.reporting.tables import comparison_table
+        from rvzcli.studies.compare import run_comparison
+        from rvzcli.studies.runs import DEFAULT_ROOT, fresh_directory, output_directory
+
         out_dir = out if out is not None else fresh_directory(DEFAULT_ROOT, "compare")
         with output_directory(out_dir, force, "comparison", warn_line) as work_dir, progress_bar(quiet) as bar:
             comparison = run_comparison(scenarios, work_dir, bar)
             if plots:
+                from rvzcli.reporting.plot import write_comparison_plots
+
                 figures = write_comparison_plots(comparison, work_dir)
     for s in scenarios:
         console.print(comparison_table(comparison.rows, s))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.markup import escape
@@ -31,36 +31,14 @@ from rvzcli.cli.common import (
     user_errors,
     warn_line,
 )
-from rvzcli.config.experiment import load_experiment, read_experiment_text
-from rvzcli.config.scenarios import scenario_path
 from rvzcli.control.choice import ControllerChoice
-from rvzcli.studies.runs import default_directory, output_directory
-from rvzcli.studies.sweep import (
-    Backend,
-    Sweep,
-    SweepError,
-    SweepStatus,
-    build_plan,
-    choose_backend,
-    grid_points,
-    parse_set,
-    read_table,
-    sample_points,
-)
-from rvzcli.studies.sweep_report import sweep_summary, tradeoff_findings, tradeoff_tables
-from rvzcli.studies.tradeoff import (
-    DEFAULT_CONSENSUS,
-    DEFAULT_JOINT,
-    ConsensusFamily,
-    ControllerTradeoff,
-    EffortKind,
-    JointFamily,
-    analyse,
-    output_names,
-    plot_tradeoff,
-    tradeoff_plan,
-    write_tradeoff_csv,
-)
+from rvzcli.studies.tradeoff_options import DEFAULT_CONSENSUS, DEFAULT_JOINT, EffortKind
+
+if TYPE_CHECKING:
+    from rvzcli.studies.sweep import Backend, Sweep, SweepStatus
+    from rvzcli.studies.tradeoff import ControllerTradeoff
+
+# The sweep machinery (numpy, pandas, the engine) is imported when a command runs (see run_commands).
 
 
 class RateColumn(ProgressColumn):
@@ -83,6 +61,8 @@ def sweep_progress(quiet: bool) -> Progress:
 
 
 def cli_backend(jobs: int | None, cluster: str | None) -> Backend:
+    from rvzcli.studies.sweep import choose_backend
+
     return choose_backend(jobs, cluster, lambda message: err_console.print(escape(message), soft_wrap=True))
 
 
@@ -102,9 +82,33 @@ def run_with_progress(sweep: Sweep, backend: Backend, quiet: bool, label: str) -
 
 
 def _refuse_with_resume(**given: object) -> None:
+    from rvzcli.studies.sweep import SweepError
+
     for option, value in given.items():
         if value:
             raise SweepError(f"--resume continues the sweep as it was planned; drop {option}")
+
+
+def start_sweep(experiment: Path | None, set_options: list[str], sample: int | None, seed: int,
+                controller: list[ControllerChoice] | None, keep_tlogs: bool, out: Path | None, force: bool,
+                backend: Backend, quiet: bool) -> tuple[Sweep, SweepStatus, Path]:
+    """A new sweep (`rvz sweep` without --resume): plan it, claim its directory, run it."""
+    from rvzcli.studies.runs import default_directory, output_directory
+    from rvzcli.studies.sweep import Sweep, SweepError, build_plan, grid_points, parse_set, sample_points
+
+    if experiment is None:
+        raise SweepError("give the base experiment file (or --resume DIR)")
+    if not set_options:
+        raise SweepError("give at least one --set KEY=VALUES")
+    specs = [parse_set(option) for option in set_options]
+    points = grid_points(specs) if sample is None else sample_points(specs, sample, seed)
+    plan = build_plan(experiment, points, controller or [ControllerChoice.CONSENSUS], keep_tlogs,
+                      shlex.join(["rvz", *sys.argv[1:]]))
+    directory = out if out is not None else default_directory("sweep-", experiment.stem)
+    with output_directory(directory, force, "sweep", warn_line) as work:
+        sweep = Sweep.start(plan, work, claimed=True)
+        status = run_with_progress(sweep, backend, quiet, "sweep")
+    return sweep, status, directory
 
 
 def sweep_command(
@@ -140,6 +144,9 @@ def sweep_command(
 ) -> None:
     """Run an experiment over a grid or random sample of key values; one row per run in sweep.csv."""
     with user_errors():
+        from rvzcli.studies.sweep import Sweep, SweepError, read_table
+        from rvzcli.studies.sweep_report import sweep_summary
+
         if keep_tlogs and cluster is not None:
             raise SweepError("--keep-tlogs is local only: a cluster's workers would write the tlogs on "
                              "their own disks")
@@ -153,18 +160,8 @@ def sweep_command(
             status = run_with_progress(sweep, backend, quiet, "sweep")
             directory = resume
         else:
-            if experiment is None:
-                raise SweepError("give the base experiment file (or --resume DIR)")
-            if not set_:
-                raise SweepError("give at least one --set KEY=VALUES")
-            specs = [parse_set(option) for option in set_]
-            points = grid_points(specs) if sample is None else sample_points(specs, sample, seed)
-            plan = build_plan(experiment, points, controller or [ControllerChoice.CONSENSUS], keep_tlogs,
-                              shlex.join(["rvz", *sys.argv[1:]]))
-            directory = out if out is not None else default_directory("sweep-", experiment.stem)
-            with output_directory(directory, force, "sweep", warn_line) as work:
-                sweep = Sweep.start(plan, work, claimed=True)
-                status = run_with_progress(sweep, backend, quiet, "sweep")
+            sweep, status, directory = start_sweep(experiment, set_ or [], sample, seed, controller, keep_tlogs,
+                                                   out, force, backend, quiet)
         rows = read_table(directory / status.table.name)
     console.print(sweep_summary(rows, sweep.plan.parameter_keys))
     console.print(f"{status.finished} runs; sweep.csv written to {escape(str(directory))}", soft_wrap=True)
@@ -175,6 +172,8 @@ def _range_text(bounds: tuple[float, float]) -> str:
 
 
 def _range(text: str, option: str, upper: float | None = None) -> tuple[float, float]:
+    from rvzcli.studies.sweep import SweepError
+
     try:
         low, high = (float(t) for t in text.split(","))
     except ValueError:
@@ -188,6 +187,9 @@ def _range(text: str, option: str, upper: float | None = None) -> tuple[float, f
 def _run_tradeoff(sweep: Sweep, backend: Backend, quiet: bool,
                   effort: EffortKind) -> tuple[list[ControllerTradeoff], str, str, int]:
     """Run a trade-off's missing runs, then write its table and figure into the sweep directory."""
+    from rvzcli.studies.sweep import read_table
+    from rvzcli.studies.tradeoff import analyse, output_names, plot_tradeoff, write_tradeoff_csv
+
     status = run_with_progress(sweep, backend, quiet, "tradeoff")
     analysis = analyse(read_table(status.table), effort)
     figure, table_name = output_names(effort)
@@ -244,6 +246,13 @@ def tradeoff_command(
     """Landing time against effort across consensus pole placements and joint LQR weights: the
     Pareto front, with the file's gains placed on it (tradeoff.png, tradeoff.csv)."""
     with user_errors():
+        from rvzcli.config.experiment import load_experiment, read_experiment_text
+        from rvzcli.config.scenarios import scenario_path
+        from rvzcli.studies.runs import default_directory, output_directory
+        from rvzcli.studies.sweep import Sweep, SweepError
+        from rvzcli.studies.sweep_report import tradeoff_findings, tradeoff_tables
+        from rvzcli.studies.tradeoff import ConsensusFamily, JointFamily, tradeoff_plan
+
         backend = cli_backend(jobs, cluster)
         if resume is not None:
             _refuse_with_resume(EXPERIMENT=experiment, **{"--out": out, "--duration": duration})

@@ -10,10 +10,9 @@ import typer
 from rich.markup import escape
 
 from rvzcli.cli.common import EXIT_INTERRUPTED, console, err_console, user_errors
-from rvzcli.reporting.inspect import summarize_tlog, summary_renderable, summary_to_json
-from rvzcli.reporting.logread import check_readable
-from rvzcli.reporting.plot import PlotFormat, plot_run
-from rvzcli.reporting.replay import DEFAULT_TARGET, check_speed, parse_target, replay
+from rvzcli.reporting.choices import DEFAULT_REPLAY_TARGET, PlotFormat
+
+# pymavlink's reader and matplotlib are imported when a command runs (see run_commands).
 
 
 def _warn(lines: list[str]) -> None:
@@ -29,6 +28,8 @@ def inspect_command(
 ) -> None:
     """Systems, message types with counts and mean rates, time span and (for an rvz run) the outcome."""
     with user_errors():
+        from rvzcli.reporting.inspect import summarize_tlog, summary_renderable, summary_to_json
+
         summary = summarize_tlog(log)
     if as_json:
         typer.echo(json.dumps(summary_to_json(summary), indent=2))
@@ -50,6 +51,8 @@ def plot_command(
     Trajectories with obstacles and detection zones, distance travelled, relative errors, altitude
     with the descent start, control effort."""
     with user_errors():
+        from rvzcli.reporting.plot import plot_run
+
         run, written = plot_run(source, out, fmt)
     if run.note:
         _warn([run.note])
@@ -62,12 +65,15 @@ def replay_command(
     log: Annotated[Path, typer.Argument(help="The tlog to send.", show_default=False)],
     to: Annotated[str, typer.Option("--to", help="Where to send: udpout:HOST:PORT (one datagram per "
                                     "packet; ground stations listen on UDP 14550) or tcp:HOST:PORT.")]
-        = DEFAULT_TARGET,
+        = DEFAULT_REPLAY_TARGET,
     speed: Annotated[float, typer.Option("--speed", help="Playback speed: 1 = real time, 10 = ten times "
                                          "faster, 0 = as fast as possible.")] = 1.0,
 ) -> None:
     """Send a tlog's packets, paced by their timestamps, to a ground station; Ctrl-C stops."""
     with user_errors():
+        from rvzcli.reporting.logread import check_readable
+        from rvzcli.reporting.replay import check_speed, parse_target, replay
+
         target, speed = parse_target(to), check_speed(speed)
         check_readable(log)  # before the note below, so a refusal stays one line
         err_console.print(f"replaying {escape(str(log))} to {target} at speed {speed:g}; Ctrl-C stops",

@@ -4,8 +4,8 @@ docs/experiment-keys.md (a test checks that page is what `rvz keys --format mark
 from __future__ import annotations
 
 from collections.abc import Sequence
-from enum import StrEnum
 
+from rvzcli.config.reference_format import ReferenceFormat
 from rvzcli.config.schema import SCHEMA, Key, Section
 from rvzcli.core.errors import RvzError
 
@@ -20,11 +20,6 @@ INTRO = (
     "(x east, y north, z up). `experiments/scenario1.toml` sets every key, with where its value",
     "comes from.",
 )
-
-
-class ReferenceFormat(StrEnum):
-    TEXT = "text"
-    MARKDOWN = "markdown"
 
 
 def select_sections(names: Sequence[str]) -> tuple[Section, ...]:

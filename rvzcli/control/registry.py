@@ -1,7 +1,9 @@
 """Controllers by name: every file in rvzcli/control/plugins/ is one plug-in, registered under its
 file name, and a path to a .py file names a researcher's own plug-in outside the package.
 
-`names()` lists the built-in plug-ins without importing them (the CLI's --help stays fast).
+`names()` lists the built-in plug-ins without importing them, and without importing numba: the
+plug-in interface (`rvzcli.control.base`, which compiles with numba) is imported by `get()` only, so
+the CLI's --help stays fast.
 """
 
 from __future__ import annotations
@@ -10,10 +12,13 @@ import importlib
 import importlib.util
 import pkgutil
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rvzcli.control import plugins
-from rvzcli.control.base import ControllerPlugin
 from rvzcli.core.errors import RvzError
+
+if TYPE_CHECKING:
+    from rvzcli.control.base import ControllerPlugin
 
 
 class ControllerError(RvzError):
@@ -51,6 +56,8 @@ def _from_file(path: Path) -> ControllerPlugin:
 
 
 def _checked(plugin: object, where: str, expected_name: str | None) -> ControllerPlugin:
+    from rvzcli.control.base import ControllerPlugin  # numba: only once a plug-in is wanted
+
     if not isinstance(plugin, ControllerPlugin):
         raise ControllerError(f"{where}: defines no CONTROLLER = ControllerPlugin(...)")
     if expected_name is not None and plugin.name != expected_name:

@@ -26,7 +26,6 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -39,6 +38,7 @@ from rvzcli.engine.metrics import Termination
 from rvzcli.engine.results import VehicleStats, vehicle_stats
 from rvzcli.engine.world import VEHICLE_COMPONENT
 from rvzcli.link.signing import SignatureCheck
+from rvzcli.live.pacing import Pacing
 from rvzcli.live.services import VehicleServices
 from rvzcli.live.udp import Direction, Framed, Framer, Peer, UdpPort, is_unknown
 from rvzcli.onboard.state import REFUSAL_REASONS, VehicleInts
@@ -48,11 +48,6 @@ FIRST_ANSWER_RESEND_S = 1.0  # lock-step, until a controller first answers: rese
 
 class LinkError(RvzError):
     pass
-
-
-class Pacing(StrEnum):
-    REALTIME = "realtime"
-    LOCKSTEP = "lockstep"
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from matplotlib.lines import Line2D
 from rvzcli.config.experiment import ExperimentError, load_experiment
 from rvzcli.core.errors import RvzError
 from rvzcli.core.world import Clearance, Obstacle
+from rvzcli.reporting.choices import PlotFormat
 from rvzcli.reporting.logread import tlog_of
 from rvzcli.reporting.series import RunSeries, Setpoints, extract_series
 from rvzcli.studies.compare import CONTROLLERS, Comparison, run_directory
@@ -34,12 +34,6 @@ from rvzcli.studies.runs import is_marked, mark_directory
 UAV_COLOUR, UGV_COLOUR = "tab:blue", "tab:orange"
 CONTROLLER_STYLE = {"joint": ("tab:red", "-"), "consensus": ("tab:green", "--")}
 FIGURES = ("trajectories", "distance", "relative_errors", "altitude", "effort")
-
-
-class PlotFormat(StrEnum):
-    PNG = "png"
-    SVG = "svg"
-    PDF = "pdf"
 
 
 class PlotError(RvzError):

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rvzcli.core.errors import RvzError
+from rvzcli.reporting.choices import DEFAULT_REPLAY_TARGET as DEFAULT_TARGET
 from rvzcli.reporting.logread import ReadAccount, TlogReader, plausible_time, require_usable
 
-DEFAULT_TARGET = "udpout:127.0.0.1:14550"
 MAX_WAIT_S = 10.0  # wall-clock cap on the wait between two packets, whatever the log's gap
 
 

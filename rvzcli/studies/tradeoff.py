@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -41,12 +40,7 @@ from rvzcli.control.choice import ControllerChoice
 from rvzcli.core.csvfiles import write_csv
 from rvzcli.core.errors import RvzError
 from rvzcli.studies.sweep import RunSpec, SweepPlan
-
-
-class EffortKind(StrEnum):
-    TOTAL = "total"            # effort_ugv_total + effort_uav_total: applied commands u + u_oa
-    CONTROLLER = "controller"  # effort_ugv_controller + effort_uav_controller: controller terms only
-
+from rvzcli.studies.tradeoff_options import ConsensusFamily, EffortKind, JointFamily
 
 TRADEOFF_TABLE = "tradeoff.csv"
 TRADEOFF_FIGURE = "tradeoff.png"
@@ -57,31 +51,6 @@ def output_names(effort: EffortKind) -> tuple[str, str]:
     if effort is EffortKind.TOTAL:
         return TRADEOFF_FIGURE, TRADEOFF_TABLE
     return f"tradeoff-{effort.value}.png", f"tradeoff-{effort.value}.csv"
-
-
-@dataclass(frozen=True, slots=True)
-class ConsensusFamily:
-    """Where the consensus designs are drawn, relative to the file's own poles."""
-
-    count: int = 200
-    seed: int = 0
-    pair_speed: tuple[float, float] = (0.5, 2.0)    # a: factor on the pair's natural frequency
-    pair_damping: tuple[float, float] = (0.3, 1.0)  # zeta of the pair
-    real_speed: tuple[float, float] = (0.5, 3.0)    # b: factor on the real pole
-
-
-@dataclass(frozen=True, slots=True)
-class JointFamily:
-    """The LQR weight grid, relative to the file's R."""
-
-    rho_points: int = 7
-    rho_range: tuple[float, float] = (0.1, 10.0)    # overall factor on R (smaller: faster, more effort)
-    split_points: int = 5
-    split_range: tuple[float, float] = (0.25, 4.0)  # extra factor on R's UAV entry
-
-
-DEFAULT_CONSENSUS = ConsensusFamily()
-DEFAULT_JOINT = JointFamily()
 
 
 def _pair_and_real(poles: Sequence[complex]) -> tuple[float, float, float]:
