@@ -1,0 +1,67 @@
+"""Start-up: importing the CLI (and listing its help) loads none of the heavy libraries; each command
+imports what it runs when it runs. Checked on sys.modules in a fresh interpreter, not on the clock."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+
+from typer.testing import CliRunner
+
+from rvzcli.cli import app
+from rvzcli.cli.common import user_errors
+
+HEAVY = ("numba", "matplotlib", "scipy", "pandas", "pymavlink")
+
+runner = CliRunner()
+
+
+def heavy_modules_after(code: str) -> dict[str, list[str]]:
+    """Run `code` in a fresh interpreter; which of HEAVY (and numpy) it left in sys.modules, and what
+    it printed (the last line of stdout is the JSON report)."""
+    probe = (f"{code}\nimport json, sys\n"
+             f"print(json.dumps(sorted(m for m in ('numpy', *{HEAVY!r}) if m in sys.modules)))")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    *output, report = done.stdout.splitlines()
+    return {"loaded": json.loads(report), "output": output}
+
+
+def test_importing_the_cli_loads_no_heavy_library() -> None:
+    loaded = heavy_modules_after("import rvzcli.cli")["loaded"]
+    assert [m for m in HEAVY if m in loaded] == []
+    assert "numpy" not in loaded
+
+
+def test_help_of_the_app_and_of_simulate_loads_no_heavy_library_and_lists_the_plugins() -> None:
+    code = ("from typer.testing import CliRunner\nfrom rvzcli.cli import app\n"
+            "for args in (['--help'], ['simulate', '--help'], ['sweep', '--help'], ['tradeoff', '--help'], "
+            "['plot', '--help'], ['serve', '--help'], ['bench', '--help'], ['stability', '--help'], "
+            "['keys', '--help']):\n"
+            "    result = CliRunner().invoke(app, args, env={'COLUMNS': '200'})\n"
+            "    assert result.exit_code == 0, (args, result.output)\n"
+            "    if args == ['simulate', '--help']:\n"
+            "        print(' '.join(result.output.split()))\n")
+    report = heavy_modules_after(code)
+    assert [m for m in HEAVY if m in report["loaded"]] == []
+    simulate_help = report["output"][-1]
+    assert "Rendezvous controller plug-in: consensus, joint" in simulate_help  # registry.names(), no numba
+
+
+def test_rvz_help_lists_every_command() -> None:
+    result = runner.invoke(app, ["--help"], env={"COLUMNS": "200"})
+    assert result.exit_code == 0
+    for command in ("simulate", "compare", "serve", "inspect", "plot", "replay", "stability", "sweep",
+                    "tradeoff", "bench", "keys", "tune"):
+        assert f" {command} " in result.output
+
+
+def test_the_one_line_warning_display_is_installed_only_inside_user_errors(capsys) -> None:
+    before = warnings.showwarning
+    with user_errors():
+        assert warnings.showwarning is not before
+        warnings.warn("the sky is falling", stacklevel=1)
+    assert warnings.showwarning is before  # importing or using the CLI leaves other code's display alone
+    err = capsys.readouterr().err
+    assert err.splitlines() == ["warning: the sky is falling"]
