@@ -23,9 +23,10 @@ from conftest import EXPERIMENTS, ROOT
 from rvzcli import api
 from rvzcli.cli import app
 from rvzcli.config.experiment import ExperimentError, override_text, to_toml
-from rvzcli.core.csvfiles import read_csv, write_csv
+from rvzcli.core.csvfiles import read_csv, rows_csv_text, to_csv_text, write_csv
 from rvzcli.engine.loop import TIMESERIES_COLUMNS, ControllerChoice, simulate
 from rvzcli.reporting.logread import TlogError
+from rvzcli.studies.run_tables import metric_rows, metrics_frame, timeseries_frame, write_run_tables
 from rvzcli.studies.sweep import build_plan
 from rvzcli.studies.sweep import read_table as read_sweep_rows
 
@@ -110,6 +111,30 @@ def test_csv_floats_are_written_as_repr_and_read_back_bit_for_bit(tmp_path: Path
     assert np.array_equal(back["a"].to_numpy().view(np.uint64)[~np.isnan(values)],
                           values.view(np.uint64)[~np.isnan(values)])  # every bit, signed zeros included
     assert np.isnan(back["a"].to_numpy()).sum() == 1
+
+
+def test_rows_written_with_the_csv_module_are_the_bytes_pandas_writes():
+    rng = np.random.default_rng(5)
+    floats = rng.integers(0, 2**64, 2000, dtype=np.uint64).view(np.float64)
+    floats = np.concatenate([floats, rng.standard_normal(500) * 10.0 ** rng.integers(-30, 30, 500),
+                             [0.0, -0.0, math.inf, -math.inf, math.nan, 1e16, 1e15, 1e-4, 1e-5, 5e-324]])
+    texts = ['a,b', 'say "hi"', "", "plain", "line\nbreak", " lead"]
+    mixed = [None, math.nan, 0.1, 3, "100", True, np.float64(2.5), np.int64(-7), "x,y"]
+    rows = [(float(f), texts[i % len(texts)], mixed[i % len(mixed)]) for i, f in enumerate(floats)]
+    frame = pd.DataFrame({"f": pd.Series([r[0] for r in rows], dtype="float64"),
+                          "t": pd.Series([r[1] for r in rows], dtype=str),
+                          "m": pd.Series([r[2] for r in rows], dtype=object)})
+    assert rows_csv_text(["f", "t", "m"], rows) == to_csv_text(frame)
+
+
+def test_a_runs_tables_are_the_bytes_of_their_dataframes(tmp_path: Path, full_runs):
+    result = full_runs[(1, "joint")]
+    extra = [("note", None, "", "a missing value"), ("ratio", math.nan, "1", 'quoted, "really"')]
+    write_run_tables(result, tmp_path, extra)
+    assert (tmp_path / "timeseries.csv").read_text() == to_csv_text(
+        timeseries_frame(result.timeseries, result.columns), index=True)
+    assert (tmp_path / "metrics.csv").read_text() == to_csv_text(
+        metrics_frame(metric_rows(result, extra)), index=True)
 
 
 # ------------------------------------------------------------------------------------- experiments

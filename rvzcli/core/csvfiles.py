@@ -8,14 +8,18 @@ Columns named in `blank_missing` write NaN as an empty cell instead (compare.csv
 
 Reading gives back the same doubles: pandas 3's parser rounds correctly (a test writes random
 doubles and reads them back bit for bit). pandas is imported on first use, so importing this module
-(and the CLI) stays cheap.
+(and the CLI) stays cheap. `write_rows` writes the same bytes from plain rows with the csv module
+(pandas' own writer underneath), without importing pandas: a run's two tables are written so, which
+saves `rvz simulate` the pandas import (a test checks the bytes against `to_csv_text`).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import os
 import warnings
-from collections.abc import Collection, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,9 +46,29 @@ def write_csv(frame: pd.DataFrame, path: Path, *, index: bool = False,
               blank_missing: Collection[str] = ()) -> None:
     """Write `frame` to `path` atomically (a `.part` file beside it, then renamed over it); an
     interruption removes the part file."""
+    _write_atomically(path, lambda: to_csv_text(frame, index=index, blank_missing=blank_missing))
+
+
+def rows_csv_text(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """The CSV text of a header and rows, as `to_csv_text` writes a frame of the same cells: floats
+    by `repr` (`nan`, `inf`), None as `nan`, ints and strings as they are, minimal quoting, `\\n`."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator=LINE_END, quoting=csv.QUOTE_MINIMAL)
+    writer.writerow(header)
+    writer.writerows(row if None not in row else [NAN_TEXT if cell is None else cell for cell in row]
+                     for row in rows)
+    return buffer.getvalue()
+
+
+def write_rows(header: Sequence[str], rows: Iterable[Sequence[Any]], path: Path) -> None:
+    """`rows_csv_text` written to `path` atomically, as `write_csv` does (no pandas import)."""
+    _write_atomically(path, lambda: rows_csv_text(header, rows))
+
+
+def _write_atomically(path: Path, text: Callable[[], str]) -> None:
     tmp = path.with_name(path.name + ".part")
     try:
-        tmp.write_text(to_csv_text(frame, index=index, blank_missing=blank_missing), encoding="utf-8", newline="")
+        tmp.write_text(text(), encoding="utf-8", newline="")
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)

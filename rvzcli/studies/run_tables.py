@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from rvzcli.core.csvfiles import read_csv, read_csv_text, write_csv
+from rvzcli.core.csvfiles import read_csv, read_csv_text, write_rows
 from rvzcli.engine.results import TIMESERIES_COLUMNS, RunResult
 
 if TYPE_CHECKING:
@@ -74,9 +74,16 @@ def metrics_frame(rows: Sequence[MetricRow]) -> pd.DataFrame:
 
 
 def write_run_tables(result: RunResult, run_dir: Path, extra_rows: Sequence[MetricRow] = ()) -> None:
-    """timeseries.csv and metrics.csv of a finished run."""
-    write_csv(timeseries_frame(result.timeseries, result.columns), run_dir / TIMESERIES_FILE, index=True)
-    write_csv(metrics_frame(metric_rows(result, extra_rows)), run_dir / METRICS_FILE, index=True)
+    """timeseries.csv and metrics.csv of a finished run: the bytes `write_csv` gives for
+    `timeseries_frame` and `metrics_frame` (index first), written from the rows with the csv module,
+    so a run does not import pandas (a test compares the two)."""
+    import numpy as np
+
+    columns = list(result.columns)
+    order = [columns.index("time_s"), *(i for i, c in enumerate(columns) if c != "time_s")]  # the index first
+    values = np.asarray(result.timeseries, dtype=np.float64).reshape(len(result.timeseries), len(columns))
+    write_rows([columns[i] for i in order], values[:, order].tolist(), run_dir / TIMESERIES_FILE)
+    write_rows(METRICS_COLUMNS, metric_rows(result, extra_rows), run_dir / METRICS_FILE)
 
 
 def read_timeseries(run_dir: Path) -> pd.DataFrame:
