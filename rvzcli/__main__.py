@@ -1,3 +1,3 @@
-from rvzcli.cli import app
+from rvzcli.cli import main
 
-app()
+main()

@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 Matrix = NDArray[np.float64]
@@ -33,10 +32,14 @@ class ClosedLoop:
 
     def response(self, x0: Matrix, times: Matrix) -> Matrix:
         """States at `times` (rows) from x0, by the matrix exponential."""
+        import scipy.linalg  # imported only when needed: poles alone (rvz simulate's check) do without it
+
         return np.array([scipy.linalg.expm(self.a * t) @ x0 for t in times])
 
     def effort(self, x0: Matrix, c: Matrix) -> float:
         """Integral over [0, inf) of (c x)^2 dt, from the Lyapunov equation A'W + WA = -c'c."""
+        import scipy.linalg
+
         w = scipy.linalg.solve_continuous_lyapunov(self.a.T, -np.outer(c, c))
         return float(x0 @ w @ x0)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import typer
 
 from rvzcli.cli import (
@@ -30,4 +32,17 @@ sweep_commands.register(app)
 bench_commands.register(app)
 keys_commands.register(app)
 
-__all__ = ["app"]
+
+
+def main() -> None:
+    """The `rvz` program (and `python -m rvzcli`): the app, then a quick exit. Before the interpreter
+    shuts down, every object still alive is frozen out of the cyclic garbage collector
+    (`gc.freeze`), so the shutdown does not walk numba's hundreds of thousands of objects once more
+    (0.15-0.3 s of a short `rvz simulate`); every file rvz writes is closed by then."""
+    try:
+        app()
+    finally:
+        gc.freeze()
+
+
+__all__ = ["app", "main"]
