@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 from typer.testing import CliRunner
 
@@ -18,23 +19,24 @@ HEAVY = ("numba", "matplotlib", "scipy", "pandas", "pymavlink")
 runner = CliRunner()
 
 
-def heavy_modules_after(code: str) -> dict[str, list[str]]:
-    """Run `code` in a fresh interpreter; which of HEAVY (and numpy) it left in sys.modules, and what
-    it printed (the last line of stdout is the JSON report)."""
+def heavy_modules_after(code: str, cwd: Path) -> dict[str, list[str]]:
+    """Run `code` in a fresh interpreter in `cwd` (an empty directory: nothing there shadows a module);
+    which of HEAVY (and numpy) it left in sys.modules, and what it printed before the JSON report."""
     probe = (f"{code}\nimport json, sys\n"
              f"print(json.dumps(sorted(m for m in ('numpy', *{HEAVY!r}) if m in sys.modules)))")
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True)
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True,
+                          cwd=cwd)
     *output, report = done.stdout.splitlines()
     return {"loaded": json.loads(report), "output": output}
 
 
-def test_importing_the_cli_loads_no_heavy_library() -> None:
-    loaded = heavy_modules_after("import rvzcli.cli")["loaded"]
+def test_importing_the_cli_loads_no_heavy_library(tmp_path: Path) -> None:
+    loaded = heavy_modules_after("import rvzcli.cli", tmp_path)["loaded"]
     assert [m for m in HEAVY if m in loaded] == []
     assert "numpy" not in loaded
 
 
-def test_help_of_the_app_and_of_simulate_loads_no_heavy_library_and_lists_the_plugins() -> None:
+def test_help_of_the_app_and_of_simulate_loads_no_heavy_library_and_lists_the_plugins(tmp_path: Path) -> None:
     code = ("from typer.testing import CliRunner\nfrom rvzcli.cli import app\n"
             "for args in (['--help'], ['simulate', '--help'], ['sweep', '--help'], ['tradeoff', '--help'], "
             "['plot', '--help'], ['serve', '--help'], ['bench', '--help'], ['stability', '--help'], "
@@ -43,7 +45,7 @@ def test_help_of_the_app_and_of_simulate_loads_no_heavy_library_and_lists_the_pl
             "    assert result.exit_code == 0, (args, result.output)\n"
             "    if args == ['simulate', '--help']:\n"
             "        print(' '.join(result.output.split()))\n")
-    report = heavy_modules_after(code)
+    report = heavy_modules_after(code, tmp_path)
     assert [m for m in HEAVY if m in report["loaded"]] == []
     simulate_help = report["output"][-1]
     assert "Rendezvous controller plug-in: consensus, joint" in simulate_help  # registry.names(), no numba
@@ -65,3 +67,19 @@ def test_the_one_line_warning_display_is_installed_only_inside_user_errors(capsy
     assert warnings.showwarning is before  # importing or using the CLI leaves other code's display alone
     err = capsys.readouterr().err
     assert err.splitlines() == ["warning: the sky is falling"]
+
+
+def test_the_program_keeps_its_exit_codes_and_one_line_errors(tmp_path: Path) -> None:
+    """`python -m rvzcli` runs `main()` (the app, then gc.freeze): usage and user errors still exit 2
+    with one line, help exits 0."""
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "rvzcli", *args], capture_output=True, text=True, timeout=120,
+                              cwd=tmp_path)
+
+    assert run("--help").returncode == 0
+    unknown = run("simulate", "--controller", "nosuch", "--out", "never-written")
+    assert unknown.returncode == 2
+    assert unknown.stderr.splitlines() == [unknown.stderr.strip()] and "unknown controller 'nosuch'" in unknown.stderr
+    usage = run("replay")  # the tlog argument is missing
+    assert usage.returncode == 2 and len(usage.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []  # nothing written
