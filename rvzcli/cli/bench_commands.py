@@ -8,7 +8,7 @@ import typer
 
 from rvzcli.cli.common import console, err_console, user_errors
 from rvzcli.core.errors import RvzError
-from rvzcli.studies.bench import Engine, format_report, run_benchmark
+from rvzcli.studies.bench_options import Engine
 
 
 def bench_command(
@@ -31,10 +31,12 @@ def bench_command(
     """Time full scenario-1 runs (with and without the tlog), a sweep on every core, and a profile."""
     with user_errors():
         pairs = _pairs(fleets)
-        report = run_benchmark(engine, repeats, sweep_runs, profile,
-                               say=lambda m: err_console.print(f"bench: {m}..."), fleet_pairs=pairs,
-                               processes=processes)
-    for line in format_report(report):
+        from rvzcli.studies import bench  # numba and the engine: only when timing
+
+        report = bench.run_benchmark(engine, repeats, sweep_runs, profile,
+                                     say=lambda m: err_console.print(f"bench: {m}..."), fleet_pairs=pairs,
+                                     processes=processes)
+    for line in bench.format_report(report):
         console.print(line, soft_wrap=True, markup=False)
 
 

@@ -23,7 +23,6 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
@@ -38,16 +37,8 @@ from rvzcli.engine.layout import GlobalInts
 from rvzcli.engine.loop import EngineRun, simulate
 from rvzcli.engine.results import RunResult
 from rvzcli.link.tlog import TlogWriter
+from rvzcli.studies.bench_options import Engine
 from rvzcli.studies.fleets import independent_pairs
-
-
-class Engine(StrEnum):
-    """Which engine to time: there is one; `auto` and `compiled` both name it (to time it uncompiled,
-    run rvz with NUMBA_DISABLE_JIT=1)."""
-
-    AUTO = "auto"
-    COMPILED = "compiled"
-
 
 FULL_RUN_TARGET_X = 4000.0
 PROCESS_TARGET_S, HELP_TARGET_S = 0.5, 0.25
