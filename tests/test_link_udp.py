@@ -182,3 +182,25 @@ def test_the_lost_link_keys_are_validated(pattern, replacement, expected):
     with pytest.raises(ExperimentError, match=re.escape(expected)):
         parse_experiment(text, "x.toml")
     assert "lost_link_timeout_s" in (EXPERIMENTS / "scenario2.toml").read_text()
+
+
+def test_signatures_are_checked_first_and_a_replay_is_refused():
+    """With signing on, the signature is the first check (an unsigned packet from an unknown source is
+    'unsigned'); a wrong key is a bad signature; the same signed packet again is a replay."""
+    vehicles = ExternalVehicles(signing=True)
+    good = setpoint(encoder(UAV_CTRL, KEY), UAV, 100, (1.0, 0.0, 0.0))
+    vehicles.inject(good)
+    assert vehicles.accepted() == (1, 0)
+    vehicles.inject(good)  # replayed: refused for its signature before its time order is looked at
+    vehicles.inject(setpoint(encoder(UAV_CTRL, hashlib.sha256(b"other").digest()), UAV, 100, (2.0, 0.0, 0.0)))
+    vehicles.inject(setpoint(encoder(UGV_CTRL), UAV, 100, (3.0, 0.0, 0.0)))  # unsigned AND unknown source
+    assert vehicles.refused() == {"replayed signature": 1, "bad signature": 1, "unsigned": 1}
+    assert vehicles.setpoint() == (0.0, 1.0, -0.0)  # still the good one (NED north 1 -> ENU y 1)
+
+
+def test_a_setpoint_for_one_vehicle_never_moves_another():
+    vehicles = ExternalVehicles()
+    vehicles.inject(setpoint(encoder(UGV_CTRL), UGV, 100, (0.2, 0.1, 0.0)))
+    assert vehicles.accepted(1) == (1, 0) and vehicles.accepted(0) == (0, 0)
+    assert vehicles.setpoint(1) == pytest.approx((0.1, 0.2, 0.0), abs=1e-7)  # float32 off the wire, ENU
+    assert vehicles.setpoint(0) == (0.0, 0.0, 0.0)
