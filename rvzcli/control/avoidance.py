@@ -33,7 +33,7 @@ def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:
     return rows
 
 
-@njit(nt.float64(nt.float64, nt.float64, nt.float64, nt.float64, nt.boolean), cache=True)
+@njit(nt.float64(nt.float64, nt.float64, nt.float64, nt.float64, nt.boolean), cache=True, _nrt=False)
 def clearance(dx: float, dy: float, dz: float, radius_m: float, paper_clearance: bool) -> float:
     """d_io of eq. (11) for the offset (dx, dy, dz) = p_i - p_o (or the surface distance)."""
     centre = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -41,7 +41,7 @@ def clearance(dx: float, dy: float, dz: float, radius_m: float, paper_clearance:
 
 
 @njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[:, ::1], nt.float64,
-                                 nt.float64, nt.boolean), cache=True)
+                                 nt.float64, nt.boolean), cache=True, _nrt=False)
 def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
                   paper_clearance: bool) -> tuple[float, float, float]:
     """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""

@@ -18,7 +18,7 @@ from rvzcli.onboard.state import KIND_UAV, VehicleFloats, VehicleInts
 SP = VehicleFloats.setpoint_x
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def update(vf: np.ndarray, vi: np.ndarray, time_s: float, timeout_s: float, brake_1_s: float) -> None:
     """One vehicle, once per link tick after the setpoints of the tick arrived."""
     if vi[VehicleInts.accepted] != vi[VehicleInts.accepted_seen]:

@@ -18,7 +18,7 @@ from numba import njit
 OBEY, UNKNOWN_SOURCE, FRAME, TYPE_MASK, NON_FINITE, AHEAD, OUT_OF_ORDER = 0, 4, 5, 6, 7, 8, 9
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def refusal(signature_verdict: int, source_allowed: bool, frame: int, expected_frame: int, type_mask: int,
             expected_mask: int, x: float, y: float, z: float, stamp_ms: int, clock_ms: int,
             last_ms: int) -> int:

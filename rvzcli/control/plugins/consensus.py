@@ -12,9 +12,13 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
+from numba import types as nt
 
 from rvzcli.control.base import (
     COMMON_SIZE,
+    F8,
+    F8_2,
     Common,
     ControllerPlugin,
     Known,
@@ -33,6 +37,15 @@ Gains = layout("ConsensusGains", ["k1", "k2", "k3", "k4"], start=COMMON_SIZE)
 UGV_ROLE, UAV_ROLE = 0, 1
 
 
+@njit(nt.void(nt.float64, F8, F8, nt.float64, nt.float64, F8_2, F8, F8, F8), cache=True, _nrt=False)
+def follow_the_ugv(time_s: float, own: np.ndarray, ugv: np.ndarray, k3: float, k4: float, obstacles: np.ndarray,
+                   params: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
+    """The UAV's law, eq. (17): u_a = K3 (p_g - p_a) - K4 pdot_a, with the descent PD and u_oa."""
+    u0 = k3 * (ugv[Known.x_m] - own[Known.x_m]) - k4 * own[Known.vx_m_s]
+    u1 = k3 * (ugv[Known.y_m] - own[Known.y_m]) - k4 * own[Known.vy_m_s]
+    uav_command(time_s, own, ugv, u0, u1, obstacles, params, memory, out)
+
+
 @compiled_update
 def update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memory: np.ndarray,
            obstacles: np.ndarray, out: np.ndarray) -> int:
@@ -46,10 +59,7 @@ def update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memo
         u1 = k1 * (other[Known.y_m] - gy) + k2 * (params[Common.rendezvous_y_m] - gy)
         ugv_command(own, u0, u1, obstacles, params, out[0])
         return 1
-    k3, k4 = params[Gains.k3], params[Gains.k4]  # own: the UAV, other: the UGV
-    u0 = k3 * (other[Known.x_m] - own[Known.x_m]) - k4 * own[Known.vx_m_s]
-    u1 = k3 * (other[Known.y_m] - own[Known.y_m]) - k4 * own[Known.vy_m_s]
-    uav_command(time_s, own, other, u0, u1, obstacles, params, memory, out[0])
+    follow_the_ugv(time_s, own, other, params[Gains.k3], params[Gains.k4], obstacles, params, memory, out[0])
     return 1
 
 

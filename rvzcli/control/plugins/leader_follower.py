@@ -27,9 +27,9 @@ from rvzcli.control.base import (
     Role,
     compiled_update,
     heard_all,
-    uav_command,
     ugv_command,
 )
+from rvzcli.control.plugins.consensus import follow_the_ugv
 from rvzcli.core.layout import layout
 
 if TYPE_CHECKING:
@@ -51,11 +51,8 @@ def update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memo
         u1 = k2 * (params[Common.rendezvous_y_m] - own[Known.y_m])
         ugv_command(own, u0, u1, obstacles, params, out[0])
         return 1
-    k3, k4 = params[Gains.k3], params[Gains.k4]
-    other = known[1]  # own: the UAV, other: the UGV
-    u0 = k3 * (other[Known.x_m] - own[Known.x_m]) - k4 * own[Known.vx_m_s]
-    u1 = k3 * (other[Known.y_m] - own[Known.y_m]) - k4 * own[Known.vy_m_s]
-    uav_command(time_s, own, other, u0, u1, obstacles, params, memory, out[0])
+    # own: the UAV, known[1]: the UGV; the follower is the consensus UAV's law, eq. (17)
+    follow_the_ugv(time_s, own, known[1], params[Gains.k3], params[Gains.k4], obstacles, params, memory, out[0])
     return 1
 
 
