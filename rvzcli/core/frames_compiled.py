@@ -40,7 +40,8 @@ def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[flo
     return lat * RAD_TO_DEG, math.atan2(y, x) * RAD_TO_DEG, h
 
 
-@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[::1], nt.float64), cache=True, _nrt=False)
+@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[::1], nt.float64), cache=True,
+      _nrt=False)
 def enu_to_geodetic_deg(de: float, dn: float, du: float, plane: np.ndarray, two: float
                         ) -> tuple[float, float, float]:
     """A point of the paper frame (ENU [m] from the home of `plane`) to latitude, longitude [deg] and
