@@ -15,8 +15,11 @@ changed function; a mutant is killed when a test fails. The score per module is 
 reach), printed with the survivors' names (`mutmut show NAME` in the work directory prints each diff).
 
 The work happens in a copy of the repository (default build/mutation/, ignored by git): the worktree's own
-files are never changed. The engine runs UNCOMPILED (NUMBA_DISABLE_JIT=1, RVZ_ENGINE=plain) so that a
-mutant of the Python participants is what runs. Not part of CI: a run takes tens of minutes on 2 cores.
+files are never changed. The engine runs UNCOMPILED (NUMBA_DISABLE_JIT=1) so that a mutant is what runs.
+Not part of CI. A limit to know: mutmut 3 does not mutate decorated functions, and every rule of the one
+engine is a numba-decorated function (`@njit`, `@compiled_update`): on the engine, mutmut reaches only the
+plain helpers around them (parameter rows, the registry); the laws themselves need another tool (e.g.
+cosmic-ray, which mutates any function) or a decorator-free build.
 """
 
 from __future__ import annotations
@@ -36,12 +39,12 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_WORKDIR = ROOT / "build" / "mutation"
 # What the suite should guard: the controllers, the virtual force, the vehicles' autopilots and failsafe,
 # and the vehicle endpoint's setpoint checks (the file's other functions are mutated too, and reported).
-DEFAULT_MODULES = ["rvzcli/control/*.py", "rvzcli/onboard/*.py", "rvzcli/link/endpoints.py"]
+DEFAULT_MODULES = ["rvzcli/control/*.py", "rvzcli/control/plugins/*.py", "rvzcli/onboard/*.py"]
 # Tests that reach those modules through the plain engine in about 10 s, uncompiled (mutmut runs, for each
 # mutant, those of them that call the mutated function; the full-length runs of test_scenarios.py would take
 # minutes per mutant). For the setpoint checks, select tests/test_serve.py (see the README's example).
-DEFAULT_TESTS = ["tests/test_avoidance.py", "tests/test_models.py", "tests/test_linear_model.py",
-                 "tests/test_sequence_numbers.py", "-k", "not compiled and not faster_attitude_loop"]
+DEFAULT_TESTS = ["tests/test_rules.py", "tests/test_avoidance.py", "tests/test_models.py", "tests/test_link_udp.py",
+                 "-k", "not sockets"]
 # mutmut's exit codes of a mutant's test run (mutmut.stats.status_by_exit_code)
 KILLED, SURVIVED, NOT_REACHED = {1, 3}, {0}, {5, 33, None}
 OUTCOME = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 34: "skipped",
@@ -75,7 +78,7 @@ def write_config(workdir: Path, modules: list[str], tests: list[str]) -> None:
 
 def run_mutmut(workdir: Path, jobs: int, mutants: list[str]) -> int:
     """`mutmut run` in the copy; mutants already tested on unchanged code keep their result (mutmut's cache)."""
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "RVZ_ENGINE": "plain", "PYTHONDONTWRITEBYTECODE": "1"}
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1", "PYTHONDONTWRITEBYTECODE": "1"}
     mutmut = str(Path(sys.executable).parent / "mutmut")
     return subprocess.run([mutmut, "run", "--max-children", str(jobs), *mutants], cwd=workdir, env=env).returncode
 
