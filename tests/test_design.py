@@ -12,7 +12,6 @@ import scipy.linalg
 
 from conftest import EXPERIMENTS, scenario
 from rvzcli.analysis.files import write_keys
-from rvzcli.analysis.gains import ConsensusGains
 from rvzcli.analysis.joint_design import JointDesignError, design_joint, parse_weights
 from rvzcli.analysis.linear import consensus_loop
 from rvzcli.analysis.poles import (
@@ -25,6 +24,7 @@ from rvzcli.analysis.poles import (
 )
 from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, Verdict, run_warning, stability_report
 from rvzcli.config.experiment import ExperimentError, load_experiment
+from rvzcli.control.gains import ConsensusGains
 from rvzcli.engine.loop import ControllerChoice
 
 PAPER = ConsensusGains(0.03, 0.034, 0.04, 0.2)

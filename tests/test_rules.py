@@ -10,10 +10,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest import scenario, shortened
-from rvzcli.analysis.gains import lqr_gain
 from rvzcli.control import registry
 from rvzcli.control.base import COMMON_SIZE, Command, Common, Known
 from rvzcli.control.descent import Memory, vertical_acceleration
+from rvzcli.control.gains import lqr_gain
 from rvzcli.engine import tick as T
 from rvzcli.engine.layout import COLLISION, DIVERGED, GlobalInts
 from rvzcli.engine.loop import EngineRun, simulate

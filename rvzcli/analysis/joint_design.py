@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rvzcli.analysis.gains import JOINT_A, JOINT_B, Gain2x2, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import sorted_poles
+from rvzcli.control.gains import JOINT_A, JOINT_B, Gain2x2, lqr_gain
 from rvzcli.core.errors import RvzError
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rvzcli.analysis.gains import ConsensusGains
+from rvzcli.control.gains import ConsensusGains
 from rvzcli.core.errors import RvzError
 
 # Relative tolerance for "this imaginary part / gain is zero" (the numbers are O(0.01..1)).

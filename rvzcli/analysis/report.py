@@ -9,10 +9,10 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from rvzcli.analysis.gains import ConsensusGains
 from rvzcli.analysis.joint_design import JointDesign
 from rvzcli.analysis.poles import PoleInfo, format_pole
 from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, LoopStability, Verdict
+from rvzcli.control.gains import ConsensusGains
 
 _VERDICT_STYLE = {Verdict.STABLE: "green", Verdict.BARELY_STABLE: "yellow", Verdict.UNSTABLE: "red"}
 

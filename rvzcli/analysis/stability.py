@@ -17,11 +17,11 @@ from enum import Enum
 
 import numpy as np
 
-from rvzcli.analysis.gains import ConsensusGains, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import PoleInfo, consensus_poles, format_pole, sorted_poles
 from rvzcli.analysis.thresholds import BARELY_STABLE_RATE_1_S
 from rvzcli.config.experiment import Experiment
+from rvzcli.control.gains import ConsensusGains, lqr_gain
 
 
 class Verdict(Enum):

@@ -139,7 +139,7 @@ def compare_command(
         with output_directory(out_dir, force, "comparison", warn_line) as work_dir, progress_bar(quiet) as bar:
             comparison = run_comparison(scenarios, work_dir, bar)
             if plots:
-                from rvzcli.reporting.plot import write_comparison_plots
+                from rvzcli.studies.compare import write_comparison_plots
 
                 figures = write_comparison_plots(comparison, work_dir)
     for s in scenarios:

@@ -28,7 +28,6 @@ from rvzcli.core.world import Clearance, Obstacle
 from rvzcli.reporting.choices import PlotFormat
 from rvzcli.reporting.logread import tlog_of
 from rvzcli.reporting.series import RunSeries, Setpoints, extract_series
-from rvzcli.studies.compare import CONTROLLERS, Comparison, run_directory
 from rvzcli.studies.runs import is_marked, mark_directory
 
 UAV_COLOUR, UGV_COLOUR = "tab:blue", "tab:orange"
@@ -353,18 +352,3 @@ def plot_comparison(runs: Sequence[LoadedRun], out_dir: Path, prefix: str,
                     fmt: PlotFormat = PlotFormat.PNG) -> list[Path]:
     """Several runs of one scenario in the same figures (paper Fig. 5, 6, 9)."""
     return write_figures(runs, out_dir, fmt, prefix)
-
-
-def write_comparison_plots(comparison: Comparison, out_dir: Path, fmt: PlotFormat = PlotFormat.PNG) -> list[Path]:
-    """After `rvz compare`: each run's figures in its own plots/, and per scenario both controllers in
-    the same figures in `out_dir/plots/scenarioN-*.png` (each tlog read once)."""
-    written: list[Path] = []
-    for scenario in sorted(comparison.experiments):
-        runs = []
-        for controller in CONTROLLERS:
-            run = load_run(run_directory(out_dir, scenario, controller.value))
-            written += write_figures([run], run.tlog.parent / "plots", fmt)
-            runs.append(run)
-        written += plot_comparison(runs, out_dir / "plots", f"scenario{scenario}-", fmt)
-    return written
-

@@ -13,9 +13,9 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
-from rvzcli.analysis.gains import lqr_gain
 from rvzcli.analysis.linear import consensus_loop, initial_axes, joint_loop, linear_efforts
 from rvzcli.config.experiment import Experiment
+from rvzcli.control.gains import lqr_gain
 from rvzcli.core.csvfiles import write_csv
 from rvzcli.engine.metrics import Termination
 from rvzcli.engine.results import RunResult

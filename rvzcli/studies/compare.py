@@ -12,6 +12,7 @@ from rvzcli.config.experiment import Experiment, load_experiment
 from rvzcli.config.scenarios import scenario_path
 from rvzcli.control.choice import ControllerChoice
 from rvzcli.engine.results import RunResult
+from rvzcli.reporting.choices import PlotFormat
 from rvzcli.reporting.tables import ComparisonRow, comparison_notes, comparison_rows, write_comparison_csv
 from rvzcli.studies.runs import execute_run, make_inner_directory
 
@@ -52,3 +53,20 @@ def run_comparison(scenarios: Sequence[int], out_dir: Path, bar: Progress | None
     rows = comparison_rows(results)
     write_comparison_csv(rows, out_dir / "compare.csv")
     return Comparison(experiments, results, rows, comparison_notes(experiments, results))
+
+
+def write_comparison_plots(comparison: Comparison, out_dir: Path, fmt: PlotFormat = PlotFormat.PNG) -> list[Path]:
+    from rvzcli.reporting.plot import load_run, plot_comparison, write_figures  # matplotlib: only here
+
+    """After `rvz compare`: each run's figures in its own plots/, and per scenario both controllers in
+    the same figures in `out_dir/plots/scenarioN-*.png` (each tlog read once)."""
+    written: list[Path] = []
+    for scenario in sorted(comparison.experiments):
+        runs = []
+        for controller in CONTROLLERS:
+            run = load_run(run_directory(out_dir, scenario, controller.value))
+            written += write_figures([run], run.tlog.parent / "plots", fmt)
+            runs.append(run)
+        written += plot_comparison(runs, out_dir / "plots", f"scenario{scenario}-", fmt)
+    return written
+

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rvzcli.analysis.gains import ConsensusGains, lqr_gain
 from rvzcli.analysis.linear import joint_loop
 from rvzcli.analysis.poles import (
     PolePlacementError,
@@ -37,6 +36,7 @@ from rvzcli.analysis.poles import (
 )
 from rvzcli.config.experiment import Experiment
 from rvzcli.control.choice import ControllerChoice
+from rvzcli.control.gains import ConsensusGains, lqr_gain
 from rvzcli.core.csvfiles import write_csv
 from rvzcli.core.errors import RvzError
 from rvzcli.studies.sweep import RunSpec, SweepPlan

@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rvzcli.analysis.gains import lqr_gain
 from rvzcli.control.base import (
     COMMON_SIZE,
     Common,
@@ -25,6 +24,7 @@ from rvzcli.control.base import (
     uav_command,
     ugv_command,
 )
+from rvzcli.control.gains import lqr_gain
 from rvzcli.core.layout import layout
 
 if TYPE_CHECKING:
