@@ -17,7 +17,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
-from numba import types as nt
 
 from rvzcli.core.layout import layout
 from rvzcli.core.world import Obstacle
@@ -33,15 +32,14 @@ def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:
     return rows
 
 
-@njit(nt.float64(nt.float64, nt.float64, nt.float64, nt.float64, nt.boolean), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def clearance(dx: float, dy: float, dz: float, radius_m: float, paper_clearance: bool) -> float:
     """d_io of eq. (11) for the offset (dx, dy, dz) = p_i - p_o (or the surface distance)."""
     centre = math.sqrt(dx * dx + dy * dy + dz * dz)
     return centre - (radius_m * radius_m if paper_clearance else radius_m)
 
 
-@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[:, ::1], nt.float64,
-                                 nt.float64, nt.boolean), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
                   paper_clearance: bool) -> tuple[float, float, float]:
     """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""

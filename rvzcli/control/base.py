@@ -91,7 +91,7 @@ class ControllerPlugin:
     compiled: bool = True
 
 
-@njit(nt.boolean(F8_2), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def heard_all(known: np.ndarray) -> bool:
     """Every vehicle the role hears has reported at least once."""
     for i in range(known.shape[0]):
@@ -100,7 +100,7 @@ def heard_all(known: np.ndarray) -> bool:
     return True
 
 
-@njit(nt.void(F8, f8, f8, F8_2, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def ugv_command(own: np.ndarray, feedback_x: float, feedback_y: float, obstacles: np.ndarray,
                 params: np.ndarray, out: np.ndarray) -> None:
     """The UGV's velocity command: feedback plus the planar virtual force (UGV at z = 0), eq. (15)/(18)."""
@@ -110,7 +110,7 @@ def ugv_command(own: np.ndarray, feedback_x: float, feedback_y: float, obstacles
     out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, 0.0
 
 
-@njit(nt.void(f8, F8, F8, f8, f8, F8_2, F8, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def uav_command(time_s: float, own: np.ndarray, ugv: np.ndarray, feedback_x: float, feedback_y: float,
                 obstacles: np.ndarray, params: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
     """The UAV's acceleration command: horizontal feedback, the descent PD, the 3-D virtual force."""

@@ -22,7 +22,7 @@ MEMORY_SIZE = end(Memory)
 f8 = nt.float64
 
 
-@njit(f8(f8, f8, f8, f8, nt.float64[::1], f8, f8, f8, f8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def vertical_acceleration(time_s: float, z: float, zdot: float, separation_m: float, memory: np.ndarray,
                           kp: float, kd: float, trigger_distance_m: float, landing_altitude_m: float) -> float:
     """v_z for the UAV at altitude z [m] climbing at zdot [m/s], separation_m from its UGV."""

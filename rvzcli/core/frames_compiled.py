@@ -12,19 +12,18 @@ import math
 
 import numpy as np
 from numba import njit
-from numba import types as nt
 
 from rvzcli.core.numerics import hypot2, remainder
 from rvzcli.core.wgs84 import RAD_TO_DEG, WGS84_A_M, WGS84_E2
 
 
-@njit(nt.float64(nt.float64), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def heading_enu_to_ned(psi_rad: float) -> float:
     """ENU heading (CCW from east) to NED yaw (CW from north), wrapped to (-pi, pi]."""
     return remainder(math.pi / 2.0 - psi_rad, 2.0 * math.pi)
 
 
-@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[float, float, float]:
     """Bowring-style fixed-point iteration; 6 rounds reach float precision anywhere near the surface.
     Latitude and longitude [deg] (math.degrees' factor), height [m]. `two` is 2.0, passed at run time
@@ -40,8 +39,7 @@ def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[flo
     return lat * RAD_TO_DEG, math.atan2(y, x) * RAD_TO_DEG, h
 
 
-@njit(nt.UniTuple(nt.float64, 3)(nt.float64, nt.float64, nt.float64, nt.float64[::1], nt.float64), cache=True,
-      _nrt=False)
+@njit(cache=True, _nrt=False)
 def enu_to_geodetic_deg(de: float, dn: float, du: float, plane: np.ndarray, two: float
                         ) -> tuple[float, float, float]:
     """A point of the paper frame (ENU [m] from the home of `plane`) to latitude, longitude [deg] and

@@ -26,7 +26,7 @@ f8, i8 = nt.float64, nt.int64
 COMPILED = not numba_config.DISABLE_JIT
 
 
-@njit(f8(f8, f8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def remainder(x: float, y: float) -> float:
     """math.remainder for y > 0 (CPython's m_remainder, exact); x itself when |x| < pi <= y / 2."""
     if abs(x) < math.pi:
@@ -45,7 +45,7 @@ def remainder(x: float, y: float) -> float:
     return math.copysign(1.0, x) * r
 
 
-@njit(i8(f8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def round_half_even(x: float) -> int:
     """Python's round(x) for a finite float: the nearest integer, ties to even."""
     return int(np.rint(x))
@@ -76,13 +76,13 @@ if COMPILED:
             return builder.bitcast(args[0], ir.DoubleType())
         return nt.float64(nt.int64), codegen
 
-    @njit(nt.UniTuple(f8, 2)(f8, f8), cache=True, _nrt=False)
+    @njit(cache=True, _nrt=False)
     def _exact_product(x: float, y: float) -> tuple[float, float]:
         """x * y and its rounding error, exactly (CPython's dl_mul)."""
         z = x * y
         return z, _fma(x, y, -z)
 
-    @njit(f8(f8), cache=True, _nrt=False)
+    @njit(cache=True, _nrt=False)
     def _frexp_scale(big: float) -> float:
         """ldexp(1.0, -e) for e = frexp(big)[1] (big > 0 finite)."""
         biased = (_float_bits(big) >> 52) & 0x7FF
@@ -93,7 +93,7 @@ if COMPILED:
 
     DBL_MIN = 2.2250738585072014e-308
 
-    @njit(f8(f8, f8, f8, f8), cache=True, _nrt=False)
+    @njit(cache=True, _nrt=False)
     def _scaled_norm(a: float, b: float, c: float, big: float) -> float:
         """CPython's vector_norm for finite a, b, c >= 0 whose largest, big, is normal and non-zero."""
         scale = _frexp_scale(big)
@@ -114,7 +114,7 @@ if COMPILED:
         h += x / (2.0 * h)  # CPython's differential correction
         return h / scale
 
-    @njit(f8(f8, f8, f8), cache=True, _nrt=False)
+    @njit(cache=True, _nrt=False)
     def norm3(x: float, y: float, z: float) -> float:
         """math.hypot(x, y, z) as CPython computes it (math.dist's norm too)."""
         a, b, c = abs(x), abs(y), abs(z)
@@ -134,7 +134,7 @@ else:  # uncompiled: CPython's own norm is the reference the compiled port mirro
         return math.hypot(x, y, z)
 
 
-@njit(f8(f8, f8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def hypot2(x: float, y: float) -> float:
     """math.hypot(x, y) as CPython computes it (a zero third term adds nothing)."""
     return norm3(x, y, 0.0)

@@ -53,7 +53,7 @@ def params_row(mass_kg: float, inertia_kg_m2: tuple[float, float, float], arm_le
     return row
 
 
-@njit(T4(T12, T6, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def inputs(s: tuple, trig: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     """U1..U4 for state `s` and virtual accelerations `accel` = (v_a1, v_a2, v_z)."""
     cphi, _, cth, _, cpsi, spsi = trig
@@ -73,7 +73,7 @@ def inputs(s: tuple, trig: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     return u1, u2, u3, u4
 
 
-@njit(T12(T12, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def closed_loop(s: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     """Plant plus autopilot as one ODE."""
     trig = quad.attitude_trig(s)
@@ -81,7 +81,7 @@ def closed_loop(s: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     return quad.derivative(s, trig, u1, u2, u3, u4, p)
 
 
-@njit(T12(T12, f8, T12), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def _stage(s: tuple, h: float, k: tuple) -> tuple:
     """s + h k, element-wise (RK4's stage state)."""
     return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],
@@ -89,7 +89,7 @@ def _stage(s: tuple, h: float, k: tuple) -> tuple:
             s[10] + h * k[10], s[11] + h * k[11])
 
 
-@njit(nt.void(F8, f8, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def step(state: np.ndarray, dt: float, accel: np.ndarray, p: np.ndarray) -> None:
     """One classical RK4 step of plant plus autopilot, in place, the setpoint held over the step."""
     s = state
@@ -103,7 +103,7 @@ def step(state: np.ndarray, dt: float, accel: np.ndarray, p: np.ndarray) -> None
         s[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(nt.UniTuple(f8, 9)(F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def report(state: np.ndarray) -> tuple:
     """What the vehicle reports of itself (paper frame): position, velocity, roll, pitch, yaw."""
     s = state

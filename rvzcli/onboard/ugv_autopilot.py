@@ -39,7 +39,7 @@ def params_row(x_icr_m: float, x0_m: float) -> np.ndarray:
     return row
 
 
-@njit(T3(T3, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def closed_loop(s: tuple, velocity: np.ndarray, p: np.ndarray) -> tuple:
     """Plant plus eq. (9) as one ODE (a continuous-time inner loop, evaluated at every stage)."""
     c, sn = math.cos(s[2]), math.sin(s[2])
@@ -48,7 +48,7 @@ def closed_loop(s: tuple, velocity: np.ndarray, p: np.ndarray) -> tuple:
     return ss.derivative(c, sn, v_x, w, p)
 
 
-@njit(nt.void(F8, f8, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def step(state: np.ndarray, dt: float, velocity: np.ndarray, p: np.ndarray) -> None:
     """One classical RK4 step, in place; then the derivative there, which the vehicle reports."""
     x = (state[0], state[1], state[2])
@@ -62,7 +62,7 @@ def step(state: np.ndarray, dt: float, velocity: np.ndarray, p: np.ndarray) -> N
         state[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(nt.void(F8, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def note_velocity(state: np.ndarray, velocity: np.ndarray, p: np.ndarray) -> None:
     """Keep the derivative at the current state as the velocity the vehicle reports."""
     d = closed_loop((state[0], state[1], state[2]), velocity, p)
@@ -70,7 +70,7 @@ def note_velocity(state: np.ndarray, velocity: np.ndarray, p: np.ndarray) -> Non
     state[Extra.vy] = d[1]
 
 
-@njit(nt.UniTuple(f8, 9)(F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def report(state: np.ndarray) -> tuple:
     """Position (z = 0), the reported velocity, roll 0, pitch 0, heading."""
     return (state[0], state[1], 0.0, state[Extra.vx], state[Extra.vy], 0.0, 0.0, 0.0, state[2])

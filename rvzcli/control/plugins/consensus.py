@@ -13,12 +13,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
-from numba import types as nt
 
 from rvzcli.control.base import (
     COMMON_SIZE,
-    F8,
-    F8_2,
     Common,
     ControllerPlugin,
     Known,
@@ -37,7 +34,7 @@ Gains = layout("ConsensusGains", ["k1", "k2", "k3", "k4"], start=COMMON_SIZE)
 UGV_ROLE, UAV_ROLE = 0, 1
 
 
-@njit(nt.void(nt.float64, F8, F8, nt.float64, nt.float64, F8_2, F8, F8, F8), cache=True, _nrt=False)
+@njit(cache=True, _nrt=False)
 def follow_the_ugv(time_s: float, own: np.ndarray, ugv: np.ndarray, k3: float, k4: float, obstacles: np.ndarray,
                    params: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
     """The UAV's law, eq. (17): u_a = K3 (p_g - p_a) - K4 pdot_a, with the descent PD and u_oa."""
