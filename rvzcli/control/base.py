@@ -125,9 +125,6 @@ def uav_command(time_s: float, own: np.ndarray, ugv: np.ndarray, feedback_x: flo
     out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, fz
 
 
-def own_parameters(values: Sequence[float]) -> np.ndarray:
-    return np.asarray(values, dtype=float)
-
 
 @compiled_update
 def no_update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memory: np.ndarray,

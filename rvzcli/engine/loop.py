@@ -22,9 +22,8 @@ from rvzcli.engine import tick as T
 from rvzcli.engine.interfaces import ProgressCallback, Transport
 from rvzcli.engine.layout import RUNNING, ControllerInts, GlobalInts, Globals
 from rvzcli.engine.results import TIMESERIES_COLUMNS, RunResult, build_result, termination_of
-from rvzcli.engine.world import World, build_world
+from rvzcli.engine.world import build_world
 from rvzcli.link.tlog import TlogWriter
-from rvzcli.onboard import uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import VehicleInts
 
 TICKS_PER_CALL_S = 5.0  # simulated seconds per compiled call: the tlog and progress are written in between
@@ -44,16 +43,13 @@ class EngineRun:
     """One run's world and the tlog it writes; the seam a live transport works through."""
 
     def __init__(self, exp: Experiment, plugin: ControllerPlugin | None, tlog: TlogWriter | None,
-                 ticks_per_call: int) -> None:
+                 ticks_per_call: int, keep_packets: bool = False) -> None:
+        """`keep_packets`: buffer the packets even without a tlog (a live transport forwards them)."""
         self.exp, self.plugin, self.tlog = exp, plugin, tlog
         self.world, self.vehicles = build_world(exp, plugin, ticks_per_call=ticks_per_call,
-                                                write_tlog=tlog is not None)
+                                                write_tlog=tlog is not None or keep_packets)
         self.rows: list[np.ndarray] = []
         self._tick_start = 0  # tlog bytes when the current tick began
-
-    @property
-    def w(self) -> World:
-        return self.world
 
     def flush(self) -> None:
         """Write the buffered tlog records and keep the buffered rows."""
@@ -105,15 +101,6 @@ class EngineRun:
     def next_seq(self, vehicle: int) -> int:
         return int(T.next_seq(self.world.vi[vehicle], VehicleInts.seq))
 
-    def accepted(self, vehicle: int) -> int:
-        return int(self.world.vi[vehicle, VehicleInts.accepted])
-
-    def report(self, vehicle: int) -> tuple[float, ...]:
-        """What the vehicle reports of itself (paper frame): position, velocity, roll, pitch, yaw."""
-        row = self.world.vf[vehicle]
-        autopilot = uav_autopilot if self.vehicles[vehicle].name == "uav" else ugv_autopilot
-        return tuple(autopilot.report(row))
-
 
 def simulate(
     exp: Experiment, choice: str, tlog: TlogWriter | None = None, progress: ProgressCallback | None = None,
@@ -130,7 +117,7 @@ def simulate(
     tick_s = exp.substeps_per_tick * exp.sim.step_s
     n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)
     per_call = max(1, min(n_ticks, round(TICKS_PER_CALL_S / tick_s)))
-    run = EngineRun(exp, plugin, tlog, per_call)
+    run = EngineRun(exp, plugin, tlog, per_call, keep_packets=transport is not None)
     w = run.world
     T.check_termination(w, 0.0)  # the start counts for the least clearances too
     w.gi[GlobalInts.termination] = RUNNING  # (a start inside an obstacle is refused by the schema)

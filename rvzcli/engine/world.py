@@ -15,7 +15,6 @@ from rvzcli.control.avoidance import obstacle_rows
 from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core import frames
-from rvzcli.core.errors import RvzError
 from rvzcli.core.world import Clearance
 from rvzcli.engine import messages as msg
 from rvzcli.engine.layout import (
@@ -35,7 +34,6 @@ from rvzcli.onboard import uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import (
     KIND_UAV,
     KIND_UGV,
-    STATE_COLUMNS,
     VEHICLE_FLOATS,
     VEHICLE_INTS,
     VehicleFloats,
@@ -65,10 +63,6 @@ whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and r
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
 pkt and values (a packet and its values), live and terms (per vehicle, for advance); the wire layouts
 of the six messages (header, table). The compiled tick allocates nothing: every array is here."""
-
-
-class EngineError(RvzError):
-    pass
 
 
 @dataclass(frozen=True, slots=True)
@@ -255,9 +249,6 @@ def _globals(exp: Experiment) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     gi[GlobalInts.text_length] = len(encoded)
     return g, gi, frames.tangent_plane(exp.home), text
 
-
-def check_state_columns() -> None:
-    assert quadrotor.STATE_SIZE <= STATE_COLUMNS and ugv_autopilot.STATE_SIZE <= STATE_COLUMNS
 
 
 def sample_world() -> World:
