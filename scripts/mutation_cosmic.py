@@ -21,8 +21,9 @@ Operators left out by default (`--all-operators` keeps them): the decorator remo
 NUMBA_DISABLE_JIT `njit` is the identity: equivalent by construction), the bitwise and shift
 replacements of arithmetic and the bitwise unary operators (a TypeError on floats: killed by any test
 that reaches the line, they say nothing), and `is` / `is not` replacements of comparisons between
-numbers. Sampled, to keep a run near 10 minutes on 2 workers: of the arithmetic replacements only the
-inverse one (+ <-> -, * <-> /, ** -> *; the other five per operator are left out). The score per module is killed / (killed + survived); skipped mutants are counted apart.
+numbers. Sampled, to keep a run near 15 minutes on 2 workers: of the arithmetic replacements only the
+inverse one (+ <-> -, * <-> /, ** -> *; the other five per operator are left out). The score per module
+is killed / (killed + survived); skipped mutants are counted apart.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from mutation import copy_repository  # noqa: E402  (the same copy of the tracked files as the mutmut script)
+from mutation import copy_repository  # (the same copy of the tracked files as the mutmut script)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_WORKDIR = ROOT / "build" / "mutation-cosmic"
