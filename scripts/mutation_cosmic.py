@@ -74,8 +74,11 @@ def test_environment(copy: Path) -> dict[str, str]:
 
 
 def test_command(tests: list[str]) -> str:
-    """The test command cosmic-ray runs in a copy (its working directory): stop at the first failure."""
-    return shlex.join([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests])
+    """The test command cosmic-ray runs in a copy (its working directory): stop at the first failure; without
+    the hypothesis plugin, whose import is a third of the run (hypothesis tests still run without it)."""
+    return shlex.join([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+                       "-p", "no:hypothesispytest",
+                       *tests])
 
 
 def write_config(path: Path, modules: list[str], command: str, timeout_s: float, urls: list[str],
