@@ -3,6 +3,7 @@ controllers' laws, the descent latch, terminations, the lost-link hold and what 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,15 +12,20 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest import scenario, shortened
 from rvzcli.control import registry
+from rvzcli.control.avoidance import obstacle_rows, virtual_force
 from rvzcli.control.base import COMMON_SIZE, Command, Common, Known
 from rvzcli.control.descent import Memory, vertical_acceleration
 from rvzcli.control.gains import lqr_gain
+from rvzcli.core.world import Clearance, Obstacle
 from rvzcli.engine import tick as T
 from rvzcli.engine.layout import COLLISION, DIVERGED, GlobalInts
 from rvzcli.engine.loop import EngineRun, simulate
 from rvzcli.engine.metrics import Termination
 from rvzcli.link.tlog import TlogWriter
-from rvzcli.onboard.state import VehicleFloats, VehicleInts
+from rvzcli.models import quadrotor as quad
+from rvzcli.onboard import failsafe, uav_autopilot, ugv_autopilot
+from rvzcli.onboard import setpoint_checks as checks
+from rvzcli.onboard.state import KIND_UAV, KIND_UGV, VEHICLE_FLOATS, VEHICLE_INTS, VehicleFloats, VehicleInts
 from rvzcli.reporting.logread import TlogReader
 
 NO_OBSTACLES = np.zeros((0, 4))
@@ -32,14 +38,15 @@ def params(exp, controller: str) -> np.ndarray:
     return world.cparams[0].copy()
 
 
-def call(controller: str, role: int, rows: list[tuple[float, ...]], exp=None) -> tuple[int, np.ndarray, np.ndarray]:
+def call(controller: str, role: int, rows: list[tuple[float, ...]], exp=None,
+         obstacles: np.ndarray = NO_OBSTACLES) -> tuple[int, np.ndarray, np.ndarray]:
     exp = exp or scenario(1)
     plugin = registry.get(controller)
     p = params(exp, controller)
     known = np.ascontiguousarray(np.array(rows, float))
     memory = np.full(plugin.memory_size, math.nan)
     out = np.zeros((2, len(Command)))
-    n = plugin.update(0.0, role, known, p, memory, NO_OBSTACLES, out)
+    n = plugin.update(0.0, role, known, p, memory, np.ascontiguousarray(obstacles), out)
     return n, out, memory
 
 
@@ -51,6 +58,7 @@ def test_consensus_is_eq_16_and_17():
     assert out[0, 0] == pytest.approx(c.k1 * (4.0 - 1.0) + c.k2 * (rx - 1.0), rel=1e-15)  # eq. (16)
     assert out[0, 1] == pytest.approx(c.k1 * (3.5 - 1.5) + c.k2 * (ry - 1.5), rel=1e-15)
     n, out, _ = call("consensus", 1, [UAV_ROW, UGV_ROW])  # the UAV's controller hears (UAV, UGV)
+    assert n == 1
     assert out[0, 0] == pytest.approx(c.k3 * (1.0 - 4.0) - c.k4 * 0.1, rel=1e-15)  # eq. (17)
     assert out[0, 1] == pytest.approx(c.k3 * (1.5 - 3.5) - c.k4 * (-0.05), rel=1e-15)
 
@@ -167,3 +175,178 @@ def test_the_common_block_carries_the_experiments_values():
     assert p[Common.trigger_distance_m] == exp.descent.trigger_distance_m
     assert (p[Common.rendezvous_x_m], p[Common.rendezvous_y_m]) == exp.rendezvous.point_m[:2]
     assert tuple(p[COMMON_SIZE:]) == (exp.consensus.k1, exp.consensus.k2, exp.consensus.k3, exp.consensus.k4)
+
+
+def eq_12(p: tuple[float, float, float], o: Obstacle, clearance: Clearance, fcr: float, q: float) -> np.ndarray:
+    """u_oa of eq. (11)-(12) for one obstacle, written out: F_cr / d^2 (1/d - 1/q) (p - p_o) / d."""
+    offset = np.subtract(p, o.position_m)
+    d = float(np.linalg.norm(offset)) - (o.radius_m**2 if clearance is Clearance.PAPER else o.radius_m)
+    return fcr / d**2 * (1 / d - 1 / q) * offset / d if 0 < d < q else np.zeros(3)
+
+
+# Near the UGV of UGV_ROW (in range, off its axis) and near the UAV of UAV_ROW (above the ground)
+GROUND_OBSTACLE, AIR_OBSTACLE = Obstacle((1.5, 1.8, 0.0), 0.2), Obstacle((4.3, 3.2, 4.6), 0.3)
+
+
+@pytest.mark.parametrize("clearance", [Clearance.PAPER, Clearance.RADIUS])
+def test_the_laws_add_the_virtual_force_with_the_experiments_clearance(clearance):
+    """The UGV's command gets the planar force at z = 0, the UAV's the 3-D one, in the avoidance columns,
+    with the clearance the experiment names (the two differ here)."""
+    exp = scenario(1)
+    exp = dataclasses.replace(exp, avoidance=dataclasses.replace(exp.avoidance, clearance=clearance))
+    fcr, q = exp.avoidance.fcr, exp.avoidance.safe_distance_m
+    rows = obstacle_rows([GROUND_OBSTACLE, AIR_OBSTACLE])
+    avoid = slice(Command.avoidance_x, Command.avoidance_z + 1)
+    _, out, _ = call("consensus", 0, [UGV_ROW, UAV_ROW], exp, rows)
+    expected = eq_12((1.0, 1.5, 0.0), GROUND_OBSTACLE, clearance, fcr, q)
+    assert np.linalg.norm(expected) > 0.01 and expected[2] == 0.0
+    assert out[0, avoid] == pytest.approx(expected, rel=1e-12)
+    other = Clearance.RADIUS if clearance is Clearance.PAPER else Clearance.PAPER
+    assert out[0, Command.avoidance_x] != pytest.approx(eq_12((1.0, 1.5, 0.0), GROUND_OBSTACLE, other, fcr, q)[0])
+    _, out, _ = call("consensus", 1, [UAV_ROW, UGV_ROW], exp, rows)
+    expected = eq_12(UAV_ROW[1:4], AIR_OBSTACLE, clearance, fcr, q)
+    assert abs(expected[2]) > 0.01
+    assert out[0, avoid] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("offset", [(0.0, 1.5, 0.0), (0.0, 0.0, -1.5), (0.9, 0.9, 0.0)])
+def test_the_virtual_force_is_off_beyond_q_across_the_axes_too(offset):
+    """d > q (here d = 1.5 - r^2 or 1.27 - r^2 with q = 1) with |x - x_o| < q: no force (the factor
+    1/d - 1/q would turn it into a pull)."""
+    o = GROUND_OBSTACLE
+    p = np.add(o.position_m, offset)
+    assert virtual_force(*p, obstacle_rows([o]), 0.03, 1.0, True) == (0.0, 0.0, 0.0)
+
+
+def vehicle(kind: int, heard_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """One vehicle's rows as the engine starts them (no hold yet), last obeyed setpoint at heard_s."""
+    vf, vi = np.zeros(VEHICLE_FLOATS), np.zeros(VEHICLE_INTS, dtype=np.int64)
+    vf[VehicleFloats.hold_start_s] = vf[VehicleFloats.first_hold_s] = math.nan
+    vf[VehicleFloats.heard_s] = heard_s
+    vi[VehicleInts.kind] = kind
+    return vf, vi
+
+
+def test_the_hold_starts_timeout_after_the_last_obeyed_setpoint_and_brakes_every_axis():
+    vf, vi = vehicle(KIND_UAV, heard_s=10.0)
+    vf[quad.State.xd], vf[quad.State.yd], vf[quad.State.zd] = 0.4, -0.2, 0.1
+    timeout, brake = 0.5, 2.0
+    failsafe.update(vf, vi, 10.49, timeout, brake)  # 0.49 s of silence: not yet
+    assert vi[VehicleInts.holding] == 0 and math.isnan(vf[VehicleFloats.first_hold_s])
+    failsafe.update(vf, vi, 10.5, timeout, brake)
+    assert (vi[VehicleInts.holding], vi[VehicleInts.holds]) == (1, 1)
+    assert (vf[VehicleFloats.hold_start_s], vf[VehicleFloats.first_hold_s]) == (10.5, 10.5)
+    setpoint = slice(VehicleFloats.setpoint_x, VehicleFloats.setpoint_z + 1)
+    assert tuple(vf[setpoint]) == pytest.approx((-0.8, 0.4, -0.2), abs=1e-15)  # a = -k v on x, y and z
+    vf[quad.State.xd], vf[quad.State.yd], vf[quad.State.zd] = 0.2, 0.1, -0.3
+    failsafe.update(vf, vi, 10.55, timeout, brake)  # still holding: recomputed, not counted again
+    assert tuple(vf[setpoint]) == pytest.approx((-0.4, -0.2, 0.6), abs=1e-15) and vi[VehicleInts.holds] == 1
+
+
+def test_the_ugv_stops_on_every_axis_and_an_obeyed_setpoint_ends_the_hold_and_counts_it():
+    vf, vi = vehicle(KIND_UGV, heard_s=2.0)
+    vf[VehicleFloats.setpoint_x:VehicleFloats.setpoint_z + 1] = (0.3, -0.2, 0.1)
+    failsafe.update(vf, vi, 3.0, 0.5, 2.0)
+    assert tuple(vf[VehicleFloats.setpoint_x:VehicleFloats.setpoint_z + 1]) == (0.0, 0.0, 0.0)
+    vi[VehicleInts.accepted] += 1  # a setpoint obeyed during the tick at 4.25 s
+    failsafe.update(vf, vi, 4.25, 0.5, 2.0)
+    assert vi[VehicleInts.holding] == 0 and vf[VehicleFloats.held_s] == pytest.approx(1.25)
+    assert vf[VehicleFloats.heard_s] == 4.25
+    failsafe.update(vf, vi, 5.0, 0.5, 2.0)  # the second hold: counted, the first one's time kept
+    assert vi[VehicleInts.holds] == 2 and vf[VehicleFloats.first_hold_s] == 3.0
+
+
+def test_setpoints_obeyed_without_a_hold_count_no_held_time():
+    vf, vi = vehicle(KIND_UAV, heard_s=0.0)
+    for k in range(1, 4):
+        vi[VehicleInts.accepted] += 1
+        failsafe.update(vf, vi, 0.1 * k, 0.5, 2.0)
+        assert vf[VehicleFloats.heard_s] == 0.1 * k
+    assert vf[VehicleFloats.held_s] == 0.0 and vi[VehicleInts.holds] == 0
+
+
+def refusal(stamp_ms: int, clock_ms: int, last_ms: int, verdict: int = 0, allowed: bool = True, frame: int = 1,
+            mask: int = 3135, x: float = 0.1) -> int:
+    return checks.refusal(verdict, allowed, frame, 1, mask, 3135, x, 0.0, 0.0, stamp_ms, clock_ms, last_ms)
+
+
+def test_the_setpoint_checks_boundaries_and_what_none_yet_means():
+    """-1: no telemetry sent / no setpoint obeyed yet, so neither time check applies; a stamp equal to
+    the latest telemetry is obeyed, one equal to the last obeyed setpoint is not newer."""
+    assert refusal(5, clock_ms=-1, last_ms=-1) == checks.OBEY
+    assert refusal(0, clock_ms=-1, last_ms=-1) == checks.OBEY
+    assert refusal(100, clock_ms=100, last_ms=-1) == checks.OBEY
+    assert refusal(101, clock_ms=100, last_ms=-1) == checks.AHEAD
+    assert refusal(50, clock_ms=100, last_ms=50) == checks.OUT_OF_ORDER
+    assert refusal(51, clock_ms=100, last_ms=50) == checks.OBEY
+    assert refusal(0, clock_ms=100, last_ms=0) == checks.OUT_OF_ORDER
+    for value in (math.nan, math.inf, -math.inf):
+        assert refusal(51, 100, 50, x=value) == checks.NON_FINITE
+    # in order: the first failed check is the reason
+    assert refusal(200, 100, 300, verdict=2, allowed=False, frame=8, mask=0, x=math.nan) == 2
+    assert refusal(200, 100, 300, allowed=False, frame=8, mask=0, x=math.nan) == checks.UNKNOWN_SOURCE
+    assert refusal(200, 100, 300, frame=8, mask=0, x=math.nan) == checks.FRAME
+    assert refusal(200, 100, 300, mask=0, x=math.nan) == checks.TYPE_MASK
+    assert refusal(200, 100, 300, x=math.nan) == checks.NON_FINITE
+    assert refusal(200, 100, 300) == checks.AHEAD
+
+
+UAV_PARAMS = uav_autopilot.params_row(0.65, (7.5e-3, 8.0e-3, 1.3e-2), 0.23, 9.81, (100.0, 20.0, 25.0, 10.0), 0.3)
+# x, xd, y, yd, z, zd, phi, phid, theta, thetad, psi, psid: every component different and nonzero
+UAV_STATE = (1.0, 0.2, 2.0, -0.1, 4.0, 0.05, 0.03, -0.2, -0.04, 0.1, 0.5, 0.3)
+
+
+def test_the_uav_autopilot_inputs_are_eq_7_and_the_attitude_pd():
+    """U1 = m (v_z + g) / (cos phi cos theta); [theta_d, phi_d] = m / U1 [[c, s], [s, -c]] v_a (c, s of psi);
+    U2..U4 = I / l (kp error - kd rate), the yaw error to the held heading."""
+    m, (ix, iy, iz), arm, g, (kp, kd, kyp, kyd), yaw = 0.65, (7.5e-3, 8.0e-3, 1.3e-2), 0.23, 9.81, \
+        (100.0, 20.0, 25.0, 10.0), 0.3
+    s, accel = UAV_STATE, np.array([0.2, -0.1, 0.3])
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), accel, UAV_PARAMS)
+    u1 = m * (0.3 + g) / (math.cos(0.03) * math.cos(-0.04))
+    c, sn = math.cos(0.5), math.sin(0.5)
+    theta_d, phi_d = m / u1 * (c * 0.2 + sn * -0.1), m / u1 * (sn * 0.2 - c * -0.1)
+    assert u[0] == pytest.approx(u1, rel=1e-14)
+    assert u[1] == pytest.approx(ix / arm * (kp * (phi_d - 0.03) - kd * -0.2), rel=1e-12)
+    assert u[2] == pytest.approx(iy / arm * (kp * (theta_d + 0.04) - kd * 0.1), rel=1e-12)
+    assert u[3] == pytest.approx(iz / arm * (kyp * (yaw - 0.5) - kyd * 0.3), rel=1e-12)
+
+
+def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
+    s = (0.0,) * 12
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([50.0, 0.0, 0.0]), UAV_PARAMS)
+    cap = uav_autopilot.MAX_TILT_RAD  # theta_d capped: U3 = I_y / l kp cap (at rest)
+    assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * cap, rel=1e-12)
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 0.0, -20.0]), UAV_PARAMS)
+    assert u[0] == 0.0  # no negative thrust when asked to fall faster than g
+
+
+def rk4(f, x: tuple[float, ...], dt: float) -> list[float]:
+    """The classical RK4 step, written out: x + dt/6 (k1 + 2 k2 + 2 k3 + k4)."""
+    k1 = f(tuple(x))
+    k2 = f(tuple(a + dt / 2 * b for a, b in zip(x, k1, strict=True)))
+    k3 = f(tuple(a + dt / 2 * b for a, b in zip(x, k2, strict=True)))
+    k4 = f(tuple(a + dt * b for a, b in zip(x, k3, strict=True)))
+    return [a + dt / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4, strict=True)]
+
+
+def test_the_uav_step_is_one_rk4_step_of_plant_and_autopilot():
+    accel, dt = np.array([0.2, -0.1, 0.3]), 0.05
+    state = np.array(UAV_STATE)
+    uav_autopilot.step(state, dt, accel, UAV_PARAMS)
+    expected = rk4(lambda x: uav_autopilot.closed_loop(x, accel, UAV_PARAMS), UAV_STATE, dt)
+    assert state == pytest.approx(expected, rel=1e-13, abs=1e-15)
+    assert uav_autopilot.report(state) == tuple(state[[0, 2, 4, 1, 3, 5, 6, 8, 10]])
+
+
+def test_the_ugv_step_is_one_rk4_step_and_reports_the_derivative_there():
+    p, velocity, dt = ugv_autopilot.params_row(0.25, 0.1), np.array([0.3, -0.2, 0.0]), 0.05
+    state = np.zeros(ugv_autopilot.STATE_SIZE)
+    state[:3] = (1.0, 2.0, 0.7)
+    ugv_autopilot.step(state, dt, velocity, p)
+    expected = rk4(lambda x: ugv_autopilot.closed_loop(x, velocity, p), (1.0, 2.0, 0.7), dt)
+    assert state[:3] == pytest.approx(expected, rel=1e-13)
+    ugv_autopilot.note_velocity(state, velocity, p)
+    d = ugv_autopilot.closed_loop(tuple(state[:3]), velocity, p)
+    assert ugv_autopilot.report(state) == (state[0], state[1], 0.0, d[0], d[1], 0.0, 0.0, 0.0, state[2])
+    assert abs(d[0] - 0.3) > 1e-3  # x_icr != x0: the reported velocity is the plant's, not the command
