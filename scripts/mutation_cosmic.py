@@ -21,7 +21,9 @@ Operators left out by default (`--all-operators` keeps them): the decorator remo
 NUMBA_DISABLE_JIT `njit` is the identity: equivalent by construction), the bitwise and shift
 replacements of arithmetic and the bitwise unary operators (a TypeError on floats: killed by any test
 that reaches the line, they say nothing), and `is` / `is not` replacements of comparisons between
-numbers. Sampled, to keep a run near 15 minutes on 2 workers: of the arithmetic replacements only the
+numbers. Mutants on lines only numba reads (njit signatures and options, numba type aliases) are skipped
+and counted apart ("numba-only"): uncompiled nothing runs them (the compiled suite checks them).
+Sampled, to keep a run near 15 minutes on 2 workers: of the arithmetic replacements only the
 inverse one (+ <-> -, * <-> /, ** -> *; the other five per operator are left out). The score per module
 is killed / (killed + survived); skipped mutants are counted apart.
 """
@@ -29,6 +31,7 @@ is killed / (killed + survived); skipped mutants are counted apart.
 from __future__ import annotations
 
 import argparse
+import ast
 import collections
 import os
 import shlex
@@ -162,6 +165,7 @@ def run_session(workdir: Path, modules: list[str], tests: list[str], jobs: int, 
     if fresh or not session.exists():
         cosmic_ray("cosmic-ray", "init", "--force", str(config), str(session), cwd=copies[0])
         cosmic_ray("cr-filter-operators", str(session), str(config), cwd=copies[0])
+    print(f"{skip_compiler_only(session, copies[0])} mutants on lines only numba reads: skipped")
     workers = [subprocess.Popen([sys.executable, "-c", WORKER_CODE, str(port)], cwd=copy, env=test_environment(copy),
                                 stdout=subprocess.DEVNULL) for copy, port in zip(copies, ports, strict=True)]
     try:
@@ -188,6 +192,46 @@ def wait_for_workers(ports: list[int], limit_s: float = 30.0) -> None:
                 if time.monotonic() > deadline:
                     raise SystemExit(f"the cosmic-ray worker on 127.0.0.1:{port} did not start") from None
                 time.sleep(0.2)
+
+
+def compiler_only_lines(source: str) -> set[int]:
+    """Lines only numba reads: the arguments of `njit(...)` calls and decorators (signatures, cache=,
+    _nrt=) and module-level numba type aliases (`F8 = nt.float64[::1]`, `UPDATE_SIGNATURE = i8(...)`).
+    Under NUMBA_DISABLE_JIT nothing runs them, so no uncompiled test can kill a mutant there."""
+    lines: set[int] = set()
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "njit":
+            lines.update(range(node.lineno, node.end_lineno + 1))
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Call) and isinstance(node.func.func, ast.Name) \
+                and node.func.func.id == "njit":  # njit(signature)(fn): the signature part
+            lines.update(range(node.func.lineno, node.func.end_lineno + 1))
+    typed = {"nt"}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and {n.id for n in ast.walk(node.value) if isinstance(n, ast.Name)} & typed:
+            typed.update(n.id for target in node.targets for n in ast.walk(target) if isinstance(n, ast.Name))
+            lines.update(range(node.lineno, node.end_lineno + 1))
+    return lines
+
+
+def skip_compiler_only(session: Path, copy: Path) -> int:
+    """Mark the mutants on compiler-only lines skipped (whatever they gave before); return how many."""
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    cache: dict[str, set[int]] = {}
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        items = [*db.pending_work_items, *(item for item, _ in db.completed_work_items)]
+        chosen = []
+        for item in items:
+            mutation = item.mutations[0]
+            module = str(mutation.module_path)
+            if module not in cache:
+                cache[module] = compiler_only_lines((copy / module).read_text())
+            if mutation.start_pos[0] in cache[module]:
+                chosen.append(item.job_id)
+        db.set_multiple_results(chosen, WorkResult(worker_outcome=WorkerOutcome.SKIPPED, output="compiler-only"))
+    return len(chosen)
 
 
 def forget_survivors(session: Path) -> int:
@@ -219,7 +263,7 @@ def report(session: Path, show_diffs: bool = True) -> float:
             mutation = item.mutations[0]
             module = str(mutation.module_path)
             if result.worker_outcome == WorkerOutcome.SKIPPED:
-                counts[module]["skipped"] += 1
+                counts[module]["compiler-only" if result.output == "compiler-only" else "skipped"] += 1
             elif result.test_outcome == TestOutcome.SURVIVED:
                 counts[module]["survived"] += 1
                 survivors.append((module, mutation, result))
@@ -227,17 +271,20 @@ def report(session: Path, show_diffs: bool = True) -> float:
                 counts[module]["timeout" if result.output == "timeout" else "killed"] += 1
             else:
                 counts[module]["other"] += 1
-    print(f"{'module':<38} {'killed':>6} {'(timeout)':>9} {'survived':>8} {'score':>6} {'skipped':>7} {'pending':>7}")
+    print(f"{'module':<38} {'killed':>6} {'(timeout)':>9} {'survived':>8} {'score':>6} {'skipped':>7} "
+          f"{'numba-only':>10} {'pending':>7}")
     total = collections.Counter()
     for module in sorted(set(counts) | set(pending)):
         c = counts[module]
         killed = c["killed"] + c["timeout"]
         total.update(killed=killed, timeout=c["timeout"], survived=c["survived"], skipped=c["skipped"],
-                     pending=pending[module])
+                     compiler=c["compiler-only"], pending=pending[module])
         print(f"{module:<38} {killed:>6} {c['timeout']:>9} {c['survived']:>8} {_score(killed, c['survived']):>6} "
-              f"{c['skipped']:>7} {pending[module]:>7}" + (f"  (other {c['other']})" if c["other"] else ""))
+              f"{c['skipped']:>7} {c['compiler-only']:>10} {pending[module]:>7}"
+              + (f"  (other {c['other']})" if c["other"] else ""))
     print(f"{'all':<38} {total['killed']:>6} {total['timeout']:>9} {total['survived']:>8} "
-          f"{_score(total['killed'], total['survived']):>6} {total['skipped']:>7} {total['pending']:>7}")
+          f"{_score(total['killed'], total['survived']):>6} {total['skipped']:>7} {total['compiler']:>10} "
+          f"{total['pending']:>7}")
     print(f"\n{len(survivors)} survivors:")
     for module, mutation, result in sorted(survivors, key=lambda s: (s[0], s[1].start_pos)):
         print(f"\n{module}:{mutation.start_pos[0]} in {mutation.definition_name}: {mutation.operator_name} "
