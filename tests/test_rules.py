@@ -201,6 +201,7 @@ def test_the_laws_add_the_virtual_force_with_the_experiments_clearance(clearance
     expected = eq_12((1.0, 1.5, 0.0), GROUND_OBSTACLE, clearance, fcr, q)
     assert np.linalg.norm(expected) > 0.01 and expected[2] == 0.0
     assert out[0, avoid] == pytest.approx(expected, rel=1e-12)
+    assert out[0, Command.feedback_z] == 0.0  # a ground vehicle: no vertical command
     other = Clearance.RADIUS if clearance is Clearance.PAPER else Clearance.PAPER
     assert out[0, Command.avoidance_x] != pytest.approx(eq_12((1.0, 1.5, 0.0), GROUND_OBSTACLE, other, fcr, q)[0])
     _, out, _ = call("consensus", 1, [UAV_ROW, UGV_ROW], exp, rows)
@@ -216,6 +217,32 @@ def test_the_virtual_force_is_off_beyond_q_across_the_axes_too(offset):
     o = GROUND_OBSTACLE
     p = np.add(o.position_m, offset)
     assert virtual_force(*p, obstacle_rows([o]), 0.03, 1.0, True) == (0.0, 0.0, 0.0)
+
+
+def test_the_virtual_force_sums_the_obstacles_in_range_past_those_that_are_not():
+    """Three obstacles: out of range along x, out of range across (|x - x_o| < q but d > q), in range;
+    with q = 0.8 (not 1, so that 1/q and q differ) the force is eq. (12) of the third alone."""
+    q, p = 0.8, (1.0, 2.0, 0.5)
+    far_x, far_across, near = Obstacle((3.0, 2.0, 0.5), 0.2), Obstacle((1.0, 3.2, 0.5), 0.2), \
+        Obstacle((1.3, 2.4, 0.3), 0.2)
+    f = virtual_force(*p, obstacle_rows([far_x, far_across, near]), 0.03, q, True)
+    expected = eq_12(p, near, Clearance.PAPER, 0.03, q)
+    assert np.linalg.norm(expected) > 0.01
+    assert f == pytest.approx(tuple(expected), rel=1e-12)
+
+
+@pytest.mark.parametrize(("controller", "speaks_as"), [("consensus", "uav_controller_id"),
+                                                       ("joint", "joint_controller_id")])
+def test_the_descending_role_times_and_announces_the_descent(controller, speaks_as, tmp_path):
+    """A trigger distance larger than the scenario: the descent starts with the first UAV command; the
+    run's metrics give its start and the role that runs the descent announces it (STATUSTEXT), once."""
+    exp = shortened(scenario(1), 0.3)
+    exp = dataclasses.replace(exp, descent=dataclasses.replace(exp.descent, trigger_distance_m=100.0))
+    with TlogWriter(tmp_path / "run.tlog") as tlog:
+        result = simulate(exp, controller, tlog)
+    assert result.metrics.descent_start_s is not None and 0.0 <= result.metrics.descent_start_s <= 0.1
+    texts = [m for m in TlogReader(tmp_path / "run.tlog").messages() if m.get_type() == "STATUSTEXT"]
+    assert [m.get_srcSystem() for m in texts] == [getattr(exp.link, speaks_as)]
 
 
 def vehicle(kind: int, heard_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -310,6 +337,8 @@ def test_the_uav_autopilot_inputs_are_eq_7_and_the_attitude_pd():
     assert u[1] == pytest.approx(ix / arm * (kp * (phi_d - 0.03) - kd * -0.2), rel=1e-12)
     assert u[2] == pytest.approx(iy / arm * (kp * (theta_d + 0.04) - kd * 0.1), rel=1e-12)
     assert u[3] == pytest.approx(iz / arm * (kyp * (yaw - 0.5) - kyd * 0.3), rel=1e-12)
+    wrapped = (*s[:10], 0.5 + 2 * math.pi, 0.3)  # the same heading one turn on: the same yaw torque
+    assert uav_autopilot.inputs(wrapped, quad.attitude_trig(wrapped), accel, UAV_PARAMS)[3] == pytest.approx(u[3])
 
 
 def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
@@ -317,6 +346,8 @@ def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([50.0, 0.0, 0.0]), UAV_PARAMS)
     cap = uav_autopilot.MAX_TILT_RAD  # theta_d capped: U3 = I_y / l kp cap (at rest)
     assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * cap, rel=1e-12)
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 50.0, 0.0]), UAV_PARAMS)
+    assert u[1] == pytest.approx(7.5e-3 / 0.23 * 100.0 * -cap, rel=1e-12)  # phi_d = -c v_a2 (psi = 0), capped
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 0.0, -20.0]), UAV_PARAMS)
     assert u[0] == 0.0  # no negative thrust when asked to fall faster than g
 
