@@ -18,8 +18,8 @@ The work happens in a copy of the repository (default build/mutation/, ignored b
 files are never changed. The engine runs UNCOMPILED (NUMBA_DISABLE_JIT=1) so that a mutant is what runs.
 Not part of CI. A limit to know: mutmut 3 does not mutate decorated functions, and every rule of the one
 engine is a numba-decorated function (`@njit`, `@compiled_update`): on the engine, mutmut reaches only the
-plain helpers around them (parameter rows, the registry); the laws themselves need another tool (e.g.
-cosmic-ray, which mutates any function) or a decorator-free build.
+plain helpers around them (parameter rows, the registry); for the laws themselves use
+scripts/mutation_cosmic.py (cosmic-ray, which mutates any function).
 """
 
 from __future__ import annotations
