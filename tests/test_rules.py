@@ -245,6 +245,30 @@ def test_the_descending_role_times_and_announces_the_descent(controller, speaks_
     assert [m.get_srcSystem() for m in texts] == [getattr(exp.link, speaks_as)]
 
 
+def test_the_force_near_the_x_bound_of_the_range_and_at_d_zero():
+    """0.9 m east of the centre (d = 0.86 < q = 1: in range, though |x - x_o| > q - r); and d = 0 exactly
+    (at r^2 from the centre, r = 0.5), where eq. (12) is singular: no force."""
+    o = Obstacle((1.0, 2.0, 0.0), 0.2)
+    f = virtual_force(1.9, 2.0, 0.0, obstacle_rows([o]), 0.03, 1.0, True)
+    assert f == pytest.approx(tuple(eq_12((1.9, 2.0, 0.0), o, Clearance.PAPER, 0.03, 1.0)), rel=1e-12)
+    assert f[0] > 0.005  # pushes east
+    assert virtual_force(1.25, 2.0, 0.0, obstacle_rows([Obstacle((1.0, 2.0, 0.0), 0.5)]), 0.03, 1.0, True) \
+        == (0.0, 0.0, 0.0)
+
+
+def test_the_descent_triggers_on_the_horizontal_uav_ugv_distance_strictly_below_the_trigger():
+    """UAV_ROW and UGV_ROW are hypot(3, 2) = 3.606 m apart horizontally: a 3.7 m trigger starts the
+    descent on the first command, a 3.5 m one does not; a separation equal to the trigger does not."""
+    exp = scenario(1)
+    for trigger, starts in ((3.7, True), (3.5, False)):
+        e = dataclasses.replace(exp, descent=dataclasses.replace(exp.descent, trigger_distance_m=trigger))
+        _, _, memory = call("consensus", 1, [UAV_ROW, UGV_ROW], e)
+        assert bool(memory[Memory.started_s] == 0.0) is starts and math.isnan(memory[Memory.started_s]) is not starts
+    memory = np.full(2, math.nan)
+    vertical_acceleration(1.0, 5.0, 0.0, 0.14, memory, 0.02, 0.48, 0.14, 0.5)
+    assert math.isnan(memory[Memory.started_s])
+
+
 def vehicle(kind: int, heard_s: float) -> tuple[np.ndarray, np.ndarray]:
     """One vehicle's rows as the engine starts them (no hold yet), last obeyed setpoint at heard_s."""
     vf, vi = np.zeros(VEHICLE_FLOATS), np.zeros(VEHICLE_INTS, dtype=np.int64)
@@ -307,6 +331,9 @@ def test_the_setpoint_checks_boundaries_and_what_none_yet_means():
     assert refusal(50, clock_ms=100, last_ms=50) == checks.OUT_OF_ORDER
     assert refusal(51, clock_ms=100, last_ms=50) == checks.OBEY
     assert refusal(0, clock_ms=100, last_ms=0) == checks.OUT_OF_ORDER
+    assert refusal(5, clock_ms=0, last_ms=-1) == checks.AHEAD  # telemetry stamped 0 ms is telemetry
+    assert refusal(5, 100, -1, frame=0) == checks.FRAME  # any other frame, below or above
+    assert refusal(5, 100, -1, mask=3134) == checks.TYPE_MASK
     for value in (math.nan, math.inf, -math.inf):
         assert refusal(51, 100, 50, x=value) == checks.NON_FINITE
     # in order: the first failed check is the reason
@@ -337,6 +364,9 @@ def test_the_uav_autopilot_inputs_are_eq_7_and_the_attitude_pd():
     assert u[1] == pytest.approx(ix / arm * (kp * (phi_d - 0.03) - kd * -0.2), rel=1e-12)
     assert u[2] == pytest.approx(iy / arm * (kp * (theta_d + 0.04) - kd * 0.1), rel=1e-12)
     assert u[3] == pytest.approx(iz / arm * (kyp * (yaw - 0.5) - kyd * 0.3), rel=1e-12)
+    far = (*s[:10], 0.3 - 3.5, 0.0)  # a yaw error of 3.5 rad is the error 3.5 - 2 pi the other way
+    assert uav_autopilot.inputs(far, quad.attitude_trig(far), accel, UAV_PARAMS)[3] == pytest.approx(
+        iz / arm * kyp * (3.5 - 2 * math.pi), rel=1e-12)
     wrapped = (*s[:10], 0.5 + 2 * math.pi, 0.3)  # the same heading one turn on: the same yaw torque
     assert uav_autopilot.inputs(wrapped, quad.attitude_trig(wrapped), accel, UAV_PARAMS)[3] == pytest.approx(u[3])
 
@@ -346,6 +376,8 @@ def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([50.0, 0.0, 0.0]), UAV_PARAMS)
     cap = uav_autopilot.MAX_TILT_RAD  # theta_d capped: U3 = I_y / l kp cap (at rest)
     assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * cap, rel=1e-12)
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([-50.0, 0.0, 0.0]), UAV_PARAMS)
+    assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * -cap, rel=1e-12)
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 50.0, 0.0]), UAV_PARAMS)
     assert u[1] == pytest.approx(7.5e-3 / 0.23 * 100.0 * -cap, rel=1e-12)  # phi_d = -c v_a2 (psi = 0), capped
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 0.0, -20.0]), UAV_PARAMS)
