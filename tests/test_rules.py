@@ -369,6 +369,11 @@ def test_the_uav_autopilot_inputs_are_eq_7_and_the_attitude_pd():
         iz / arm * kyp * (3.5 - 2 * math.pi), rel=1e-12)
     wrapped = (*s[:10], 0.5 + 2 * math.pi, 0.3)  # the same heading one turn on: the same yaw torque
     assert uav_autopilot.inputs(wrapped, quad.attitude_trig(wrapped), accel, UAV_PARAMS)[3] == pytest.approx(u[3])
+    descending = np.array([0.2, -0.1, -0.3])  # U1 below the hover thrust: eq. (7) scales by m / U1 all the same
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), descending, UAV_PARAMS)
+    u1 = m * (g - 0.3) / (math.cos(0.03) * math.cos(-0.04))
+    assert u[0] == pytest.approx(u1, rel=1e-14)
+    assert u[2] == pytest.approx(iy / arm * (kp * (m / u1 * (c * 0.2 + sn * -0.1) + 0.04) - kd * 0.1), rel=1e-12)
 
 
 def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
