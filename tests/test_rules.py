@@ -385,8 +385,9 @@ def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
     assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * -cap, rel=1e-12)
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 50.0, 0.0]), UAV_PARAMS)
     assert u[1] == pytest.approx(7.5e-3 / 0.23 * 100.0 * -cap, rel=1e-12)  # phi_d = -c v_a2 (psi = 0), capped
-    u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.0, 0.0, -20.0]), UAV_PARAMS)
+    u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.1, 0.0, -20.0]), UAV_PARAMS)
     assert u[0] == 0.0  # no negative thrust when asked to fall faster than g
+    assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * cap, rel=1e-12)  # U1 = 0: eq. (7) floored, capped, finite
 
 
 def rk4(f, x: tuple[float, ...], dt: float) -> list[float]:
