@@ -333,7 +333,10 @@ def main() -> int:
                     [] if options.all_operators else EXCLUDED_OPERATORS, options.fresh)
     elif not session.exists():
         parser.error(f"no session in {options.workdir}")
-    report(session, show_diffs=not options.no_diffs)
+    try:
+        report(session, show_diffs=not options.no_diffs)
+    except BrokenPipeError:  # piped into head
+        sys.stderr.close()
     return 0
 
 
