@@ -388,6 +388,7 @@ def test_the_uav_autopilot_caps_the_tilt_and_keeps_thrust_non_negative():
     u = uav_autopilot.inputs(s, quad.attitude_trig(s), np.array([0.1, 0.0, -20.0]), UAV_PARAMS)
     assert u[0] == 0.0  # no negative thrust when asked to fall faster than g
     assert u[2] == pytest.approx(8.0e-3 / 0.23 * 100.0 * cap, rel=1e-12)  # U1 = 0: eq. (7) floored, capped, finite
+    assert all(math.isfinite(value) for value in u)  # phi_d = scale * 0 stays 0: the scale itself is finite
 
 
 def rk4(f, x: tuple[float, ...], dt: float) -> list[float]:
