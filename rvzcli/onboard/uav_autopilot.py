@@ -61,7 +61,8 @@ def inputs(s: tuple, trig: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     max_tilt = p[Params.max_tilt_rad]
     tilt = max(cphi * cth, p[Params.cos_max_tilt])
     u1 = max(mass * (accel[2] + g) / tilt, 0.0)
-    # Eq. (7): [theta_d, phi_d] = m/U1 [[c, s], [s, -c]] v_a. Use the hover thrust if U1 is ~0.
+    # Eq. (7): [theta_d, phi_d] = m/U1 [[c, s], [s, -c]] v_a, with U1 floored at 1e-3 of the hover thrust
+    # (a free-fall command would divide by zero; the tilt cap then bounds the angles).
     scale = mass / max(u1, 1e-3 * mass * g)
     theta_d = min(max(scale * (cpsi * accel[0] + spsi * accel[1]), -max_tilt), max_tilt)
     phi_d = min(max(scale * (spsi * accel[0] - cpsi * accel[1]), -max_tilt), max_tilt)
