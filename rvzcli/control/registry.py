@@ -8,6 +8,7 @@ the CLI's --help stays fast.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import pkgutil
@@ -26,9 +27,10 @@ class ControllerError(RvzError):
     """An unknown controller name, or a plug-in file that does not define one properly."""
 
 
-def names() -> list[str]:
-    """The built-in plug-ins' names, sorted (their files in rvzcli/control/plugins/)."""
-    return sorted(m.name for m in pkgutil.iter_modules(plugins.__path__) if not m.name.startswith("_"))
+@functools.cache
+def names() -> tuple[str, ...]:
+    """The built-in plug-ins' names, sorted (their files in rvzcli/control/plugins/, read once)."""
+    return tuple(sorted(m.name for m in pkgutil.iter_modules(plugins.__path__) if not m.name.startswith("_")))
 
 
 def get(name: str) -> ControllerPlugin:

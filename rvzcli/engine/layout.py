@@ -20,6 +20,7 @@ PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_
 Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
     "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
+    "largest_radius_m",  # of the obstacles (which of them can be near a vehicle)
 ])
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",

@@ -62,12 +62,6 @@ class EngineRun:
         gi[GlobalInts.tlog_bytes] = gi[GlobalInts.tlog_records] = gi[GlobalInts.rows] = 0
         self._tick_start = 0
 
-    def room_for_tick(self) -> bool:
-        gi, w = self.world.gi, self.world
-        per_tick = w.tbuf.shape[0] // max(1, w.rows.shape[0] // max(1, w.pi.shape[0]))
-        return gi[GlobalInts.rows] + w.pi.shape[0] <= w.rows.shape[0] and \
-            (gi[GlobalInts.write_tlog] == 0 or gi[GlobalInts.tlog_bytes] + per_tick <= w.tbuf.shape[0])
-
     # ---------------------------------------------------------------------- the live seam
     def begin_tick(self, k: int) -> None:
         self._tick_start = int(self.world.gi[GlobalInts.tlog_bytes])
@@ -145,7 +139,7 @@ def simulate(
 def _step_ticks(run: EngineRun, k: int, k_end: int, transport: Transport | None) -> int:
     """Ticks k .. k_end - 1 phase by phase (a live peer, or a plain-Python controller)."""
     w, plugin = run.world, run.plugin
-    while k < k_end and run.room_for_tick():
+    while k < k_end and T.room_for_tick(w):
         run.begin_tick(k)
         if transport is not None:
             transport.exchange(run, k, float(T.tick_time(w, k)))

@@ -273,6 +273,16 @@ def setpoint_values(w, ms: int, v: int, north: float, east: float, down: float) 
 # ------------------------------------------------------------------------------- the tick
 
 @njit(cache=True, _nrt=False)
+def room_for_tick(w) -> bool:  # type: ignore[no-untyped-def]
+    """Whether the rows buffer and (when logging) the tlog buffer can hold one more tick; the tlog
+    buffer holds a call's ticks at the most a tick can write (rvzcli.engine.world)."""
+    gi, pairs = w.gi, w.pi.shape[0]
+    per_tick = w.tbuf.shape[0] // max(1, w.rows.shape[0] // max(1, pairs))
+    return gi[GlobalInts.rows] + pairs <= w.rows.shape[0] and \
+        (gi[GlobalInts.write_tlog] == 0 or gi[GlobalInts.tlog_bytes] + per_tick <= w.tbuf.shape[0])
+
+
+@njit(cache=True, _nrt=False)
 def tick_time(w, k: int) -> float:  # type: ignore[no-untyped-def]
     return k * w.g[Globals.tick_s]
 
@@ -429,7 +439,7 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if abs(x) > bound or abs(y) > bound or abs(z) > bound:
             return finish(w, DIVERGED, v, -1, t)
     hit = check_clearance(vf, vi, w.minc, w.obstacles) if w.minc.shape[1] == w.obstacles.shape[0] else \
-        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs)
+        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs, w.g[Globals.largest_radius_m])
     if hit >= 0:
         n = vi.shape[0]
         return finish(w, COLLISION, hit % n, hit // n, t)
@@ -467,16 +477,13 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
 
 @njit(cache=True, _nrt=False)
 def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray, order: np.ndarray,
-                        xs: np.ndarray) -> int:
+                        xs: np.ndarray, reach: float) -> int:
     """Several pairs: each vehicle's least clearance to any obstacle (minc[v, 0]), and the first
     collision as check_clearance names it. Only obstacles whose x lies within the vehicle's least
-    clearance so far plus the largest radius can come closer: found by bisection in x (order / xs),
+    clearance so far plus `reach` (the largest radius) can come closer: found by bisection in x (order / xs),
     so the cost per step grows with the vehicles, not with vehicles x obstacles."""
     hit = -1
     n = vi.shape[0]
-    reach = 0.0
-    for i in range(obs.shape[0]):
-        reach = max(reach, obs[i, 3])
     for v in range(n):
         x, y, z = position(vf, vi, v)
         best = minc[v, 0]
@@ -534,11 +541,8 @@ def run_ticks(w, k_start: int, k_end: int, update) -> int:  # type: ignore[no-un
     """Ticks k_start .. k_end - 1, or until the run ends (w.gi[termination]); stops early, at a tick
     boundary, when the tlog buffer or the rows buffer could not hold another tick. Returns the next
     tick to run."""
-    per_tick = w.tbuf.shape[0] // max(1, (w.rows.shape[0] // max(1, w.pi.shape[0])))
     for k in range(k_start, k_end):
-        if w.gi[GlobalInts.rows] + w.pi.shape[0] > w.rows.shape[0]:
-            return k
-        if w.gi[GlobalInts.write_tlog] != 0 and w.gi[GlobalInts.tlog_bytes] + per_tick > w.tbuf.shape[0]:
+        if not room_for_tick(w):
             return k
         begin_tick(w, k)
         controllers_tick(w, k, update)

@@ -109,6 +109,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         pf[p, PairFloats.landing_time_s] = math.nan
     obstacles = np.ascontiguousarray(obstacle_rows(exp.obstacles))
     g_, gi, plane, text = _globals(exp)
+    g_[Globals.largest_radius_m] = max((o.radius_m for o in exp.obstacles), default=0.0)
     gi[GlobalInts.write_tlog] = int(write_tlog)
     n_ctrl = ci.shape[0]
     per_tick = 4 * n + n_ctrl * (2 + MAX_SLOTS)  # packets a tick can make at most
