@@ -31,12 +31,28 @@ from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
 from rvzcli.core.signals import Vec3
-from rvzcli.core.world import AvoidanceParams, Clearance, Obstacle
+from rvzcli.core.world import AvoidanceMethod, AvoidanceParams, Clearance, Obstacle, Shape
 
 __all__ = [
-    "SECTIONS", "AvoidanceParams", "Clearance", "ControllerIds", "Experiment", "ExperimentError", "Obstacle",
-    "UavSpec", "UgvSpec", "apply_overrides", "load_experiment", "load_raw", "parse_experiment",
-    "parse_experiment_data", "read_experiment_text", "require_one_pair", "to_toml",
+    "SECTIONS",
+    "AvoidanceMethod",
+    "AvoidanceParams",
+    "Clearance",
+    "ControllerIds",
+    "Experiment",
+    "ExperimentError",
+    "Obstacle",
+    "Shape",
+    "UavSpec",
+    "UgvSpec",
+    "apply_overrides",
+    "load_experiment",
+    "load_raw",
+    "parse_experiment",
+    "parse_experiment_data",
+    "read_experiment_text",
+    "require_one_pair",
+    "to_toml",
 ]
 
 _V = TypeVar("_V")
@@ -53,6 +69,9 @@ class SimSpec:
     step_s: float
     epoch_unix_s: int
     divergence_distance_m: float
+    stuck_after_s: float = 0.0  # deadlock detection; 0: off
+    stuck_radius_m: float = 0.1
+    stuck_goal_distance_m: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -347,7 +366,7 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
         raise ExperimentError(f"{source}: [rendezvous] point_m: z must be 0 (p_r is where the UGV meets the UAV "
                               f"on the ground), got {rendezvous.point_m[2]:g}")
     uavs, ugvs = _read_vehicles(data, rendezvous.point_m, source)
-    obstacles = [Obstacle(**values) for _, values in _read_section(data, "obstacles", source)]
+    obstacles = [_obstacle(values, label, source) for label, values in _read_section(data, "obstacles", source)]
     _check_obstacles(obstacles, uavs, ugvs, source)
     singles = {name: _read_single(data, name, source) for name in ("avoidance", "consensus", "joint", "descent",
                                                                     "home")}
@@ -410,6 +429,33 @@ def _lands_on(value: int | None, ugv_ids: Sequence[int], label: str, source: str
     return value
 
 
+_SHAPE_KEYS = {Shape.SPHERE: ("radius_m",), Shape.CYLINDER: ("radius_m", "height_m"),
+               Shape.BOX: ("size_m", "yaw_rad")}
+
+
+def _obstacle(values: dict[str, Any], label: str, source: str) -> Obstacle:
+    """One [[obstacles]] entry: the keys its shape needs are there, the others left out."""
+    shape = values["shape"]
+    for key in ("radius_m", "height_m", "size_m"):
+        if key in _SHAPE_KEYS[shape] and values[key] is None:
+            raise _error(source, label, key, f"missing key (a {shape.value} needs it)")
+        if key not in _SHAPE_KEYS[shape] and values[key] is not None:
+            raise _error(source, label, key, f"a {shape.value} has no {key} (a {shape.value} takes "
+                         f"{', '.join(_SHAPE_KEYS[shape])})")
+    if shape is not Shape.BOX and values["yaw_rad"] != 0.0:
+        raise _error(source, label, "yaw_rad", f"a {shape.value} has no yaw_rad (only a box does)")
+    return Obstacle(**values)
+
+
+def obstacle_distance(obstacle: Obstacle, p: Sequence[float]) -> float:
+    """The signed distance [m] from point p to the obstacle's surface at t = 0 (rvzcli.core.shapes)."""
+    if obstacle.shape is Shape.SPHERE:
+        return math.dist(p, obstacle.position_m) - obstacle.radius_m  # type: ignore[operator]
+    from rvzcli.core.shapes import row, surface  # numba: only for the shapes that need it
+
+    return float(surface.distance(row.obstacle_rows([obstacle])[0], *(float(c) for c in p))[0])
+
+
 def _check_obstacles(obstacles: Sequence[Obstacle], uavs: Sequence[tuple[str, UavSpec]],
                      ugvs: Sequence[tuple[str, UgvSpec]], source: str) -> None:
     """No obstacle may contain a vehicle's start (the virtual force is singular inside)."""
@@ -418,7 +464,7 @@ def _check_obstacles(obstacles: Sequence[Obstacle], uavs: Sequence[tuple[str, Ua
                for _, g in ugvs]
     for index, obstacle in enumerate(obstacles):
         for who, p in starts:
-            if math.dist(p, obstacle.position_m) <= obstacle.radius_m:
+            if obstacle_distance(obstacle, p) <= 0.0:
                 raise _error(source, f"obstacles {index + 1}", "position_m",
                              f"the obstacle already contains the {who}'s start {list(p)}")
 
@@ -545,6 +591,8 @@ def _table_of(exp: Experiment, declared: Section, spec: Any) -> dict[str, Any]:
     for key in declared.keys:
         value = getattr(spec, key.name)
         if isinstance(key.default, Derived) and value == _derived_default(exp, declared.name, key.name):
+            continue
+        if key.quiet and value == key.default:
             continue
         table[key.name] = key.kind.to_toml(value)
     return table

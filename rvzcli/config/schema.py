@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from enum import Enum, StrEnum
 from typing import Any
 
-from rvzcli.core.world import Clearance
+from rvzcli.core.world import AvoidanceMethod, Clearance, Shape
 
 
 class BadValue(ValueError):
@@ -180,7 +180,7 @@ class Flag(Kind):
 
 
 NUMBER, TEXT, FLAG = Number(), Text(), Flag()
-VEC2, VEC3 = Vector(2), Vector(3)
+VEC2, VEC3, VEC4 = Vector(2), Vector(3), Vector(4)
 SYSTEM_ID = Integer(1, 255)
 
 
@@ -196,6 +196,7 @@ class Key:
     paper: str = ""  # the paper's symbol and equation, if it has one
     default: Any = REQUIRED  # REQUIRED, a value (as parsed), or Derived(...)
     check: Rule | None = None
+    quiet: bool = False  # written back (to_toml) only when it differs from its default (a key added later)
 
     @property
     def required(self) -> bool:
@@ -259,6 +260,14 @@ SCHEMA: tuple[Section, ...] = (
         Key("epoch_unix_s", Integer(0, 2**40), "s", "Unix time of t = 0: the tlog's time stamps start here"),
         Key("divergence_distance_m", NUMBER, "m", "a vehicle this far from the origin has diverged; the run stops",
             check=POSITIVE),
+        Key("stuck_after_s", NUMBER, "s", "deadlock detection: a vehicle that stays within stuck_radius_m of one "
+            "point for this long while farther than stuck_goal_distance_m from its goal (UGV: its p_r; UAV: its "
+            "UGV, horizontally) ends the run as stuck; 0: off", default=0.0, check=NON_NEGATIVE, quiet=True),
+        Key("stuck_radius_m", NUMBER, "m", "'nearly stopped': the vehicle has not left a circle of this radius "
+            "(horizontal) about where it was stuck_after_s ago (oscillating in place counts as stopped)",
+            default=0.1, check=POSITIVE, quiet=True),
+        Key("stuck_goal_distance_m", NUMBER, "m", "'away from its goal': horizontal distance to the goal above "
+            "this", default=1.0, check=POSITIVE, quiet=True),
     ), doc="Simulated time and the integrator."),
     Section("link", (
         Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "
@@ -325,9 +334,20 @@ SCHEMA: tuple[Section, ...] = (
             check=POSITIVE),
     ), doc="Where the vehicles meet and when the UAV has landed."),
     Section("obstacles", (
-        Key("position_m", VEC3, "m", "obstacle centre; must not contain a vehicle's start", paper="p_o, eq. (11)"),
-        Key("radius_m", NUMBER, "m", "obstacle radius", paper="r, eq. (11)", check=POSITIVE),
-    ), array=True, required=False, doc="Spherical obstacles, one [[obstacles]] entry each; none if left out. "
+        Key("position_m", VEC3, "m", "obstacle centre (at t = 0 if it moves); must not contain a vehicle's start",
+            paper="p_o, eq. (11)"),
+        Key("radius_m", NUMBER, "m", "radius of a sphere or a cylinder", paper="r, eq. (11)", check=POSITIVE,
+            default=Derived("required for a sphere or a cylinder; a box has none")),
+        Key("shape", Choice(Shape), "", '"sphere" (the paper\'s); "cylinder": vertical, radius_m and height_m, '
+            'from z - height_m/2 to z + height_m/2; "box": size_m and yaw_rad', default=Shape.SPHERE, quiet=True),
+        Key("height_m", NUMBER, "m", "a cylinder's height", check=POSITIVE, default=Derived("required for a cylinder")),
+        Key("size_m", VEC3, "m", "a box's edges along its own x, y, z axes", check=POSITIVE,
+            default=Derived("required for a box")),
+        Key("yaw_rad", NUMBER, "rad", "a box's rotation about z, counter-clockwise from east", default=0.0,
+            quiet=True),
+        Key("velocity_m_s", VEC3, "m/s", "constant velocity: the centre is position_m + velocity_m_s t",
+            default=(0.0, 0.0, 0.0), quiet=True),
+    ), array=True, required=False, doc="Obstacles, one [[obstacles]] entry each; none if left out. "
        "Every vehicle avoids every obstacle."),
     Section("avoidance", (
         Key("fcr", NUMBER, "m^4/s (UGV), m^4/s^2 (UAV)", "repelling force constant of the virtual force",
@@ -335,8 +355,24 @@ SCHEMA: tuple[Section, ...] = (
         Key("safe_distance_m", NUMBER, "m", "the virtual force acts while the clearance d is in (0, q)",
             paper="q, eq. (12)", check=POSITIVE),
         Key("clearance", Choice(Clearance), "", '"paper": d = |p - p_o| - r^2 as printed; '
-            '"radius": d = |p - p_o| - r', paper="d_io, eq. (11)"),
-    ), doc="The virtual-force obstacle avoidance."),
+            '"radius": d = |p - p_o| - r (spheres; for cylinders and boxes d is always the distance to the '
+            'surface)', paper="d_io, eq. (11)"),
+        Key("method", Choice(AvoidanceMethod), "", '"virtual_force": eq. (12) added to the command; "cbf": the '
+            "controller's own command through the control-barrier-function safety filter (no virtual force); "
+            '"virtual_force+cbf": the command with the virtual force, then the filter', default=AvoidanceMethod.
+            VIRTUAL_FORCE, paper="ref. [14]", quiet=True),
+        Key("cbf_margin_m", NUMBER, "m", "the filter's barrier is h = d - margin (d: distance to the obstacle's "
+            "surface): it keeps this much clearance, room for what its model leaves out (the telemetry's age, "
+            "the UAV's attitude lag)", default=0.2, check=NON_NEGATIVE, quiet=True),
+        Key("cbf_ugv_gain_1_s", NUMBER, "1/s", "UGV (single integrator): the class-K gain alpha of dh/dt >= "
+            "-alpha h; the UGV may approach an obstacle at most alpha h m/s", default=1.0, check=POSITIVE,
+            quiet=True),
+        Key("cbf_uav_gains_1_s", VEC2, "1/s", "UAV (double integrator), exponential CBF: the poles (alpha_1, "
+            "alpha_2) of d2h/dt2 >= -(alpha_1 + alpha_2) dh/dt - alpha_1 alpha_2 h, so h stays >= 0 when h(0) >= 0 "
+            "and dh/dt(0) >= -alpha_1 h(0)", default=(1.0, 2.0), check=POSITIVE, quiet=True),
+        Key("cbf_brake_1_s", NUMBER, "1/s", "when the filter has no solution (its QP is infeasible): the UAV "
+            "brakes, a = -k v (this is k); the UGV stops", default=2.0, check=POSITIVE, quiet=True),
+    ), doc="Obstacle avoidance: the virtual force and the safety filter."),
     Section("consensus", (
         Key("k1", NUMBER, "1/s", "UGV gain on the UAV-UGV error p_a - p_g", paper="K_1, eq. (16)", check=POSITIVE),
         Key("k2", NUMBER, "1/s", "UGV gain on the rendezvous error p_r - p_g", paper="K_2, eq. (16)",

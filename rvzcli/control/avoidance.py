@@ -7,29 +7,25 @@ d <= 0 (the vehicle is in the obstacle, or within r^2 of its centre with the pap
 force is off: eq. (12) is singular at d = 0 and reverses sign below it; a vehicle that gets there has
 collided (the engine ends the run), so no force is defined for it.
 Positions are in the paper frame; a ground vehicle is evaluated at z = 0 and keeps only the x, y part.
-Obstacles are rows of `ObstacleColumns` (x, y, z [m], radius [m]).
+Obstacles are rows of `ObstacleColumns` (rvzcli.core.shapes.row: x, y, z [m], radius [m], shape, ...).
+
+Cylinders and boxes: d is the signed distance to the surface (rvzcli.core.shapes) and p_o in eq. (12)
+the surface's nearest point, so the force is F_cr / d^2 (1/d - 1/q) n with n the distance's unit
+gradient (away from the surface); for a sphere with `Clearance.RADIUS` the two readings differ by
+the factor |p - p_o| / d of eq. (12) as printed, which spheres keep.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
 
-from rvzcli.core.layout import layout
-from rvzcli.core.world import Obstacle
+from rvzcli.core.shapes import surface
+from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, obstacle_rows
 
-ObstacleColumns = layout("ObstacleColumns", ["x_m", "y_m", "z_m", "radius_m"])
-
-
-def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:
-    """The obstacles as the engine holds them: one row of ObstacleColumns each."""
-    rows = np.zeros((len(obstacles), len(ObstacleColumns)))
-    for i, o in enumerate(obstacles):
-        rows[i] = (*o.position_m, o.radius_m)
-    return rows
+__all__ = ["ObstacleColumns", "clearance", "obstacle_force", "obstacle_rows", "virtual_force"]
 
 
 @njit(cache=True, _nrt=False)
@@ -45,14 +41,30 @@ def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: floa
     """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""
     fx = fy = fz = 0.0
     for i in range(obstacles.shape[0]):
-        ox, oy, oz, r = obstacles[i, 0], obstacles[i, 1], obstacles[i, 2], obstacles[i, 3]
-        if abs(x - ox) >= q + max(r, r * r):  # d >= |x - x_o| - max(r, r^2) >= q: out of range (exact)
-            continue
-        d = clearance(x - ox, y - oy, z - oz, r, paper_clearance)  # eq. (11)
-        if not 0.0 < d < q:
-            continue
-        gain = fcr / (d * d) * (1.0 / d - 1.0 / q) / d
-        fx += gain * (x - ox)
-        fy += gain * (y - oy)
-        fz += gain * (z - oz)
+        gx, gy, gz = obstacle_force(obstacles[i], x, y, z, fcr, q, paper_clearance)
+        fx += gx
+        fy += gy
+        fz += gz
     return fx, fy, fz
+
+
+@njit(cache=True, _nrt=False)
+def obstacle_force(row: np.ndarray, x: float, y: float, z: float, fcr: float, q: float,
+                   paper_clearance: bool) -> tuple[float, float, float]:
+    """One obstacle's (a row of ObstacleColumns) term of eq. (12) at (x, y, z); 0 outside (0 < d < q)."""
+    ox, oy, oz, r = row[0], row[1], row[2], row[3]
+    if row[ObstacleColumns.shape] != SPHERE:
+        if abs(x - ox) >= q + row[ObstacleColumns.reach_m]:  # d >= |x - x_o| - reach >= q: out of range
+            return 0.0, 0.0, 0.0
+        d, nx, ny, nz = surface.distance(row, x, y, z)
+        if not 0.0 < d < q:
+            return 0.0, 0.0, 0.0
+        gain = fcr / (d * d) * (1.0 / d - 1.0 / q)
+        return gain * nx, gain * ny, gain * nz
+    if abs(x - ox) >= q + max(r, r * r):  # d >= |x - x_o| - max(r, r^2) >= q: out of range (exact)
+        return 0.0, 0.0, 0.0
+    d = clearance(x - ox, y - oy, z - oz, r, paper_clearance)  # eq. (11)
+    if not 0.0 < d < q:
+        return 0.0, 0.0, 0.0
+    gain = fcr / (d * d) * (1.0 / d - 1.0 / q) / d
+    return gain * (x - ox), gain * (y - oy), gain * (z - oz)

@@ -20,7 +20,7 @@ PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_
 Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
     "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
-    "largest_radius_m",  # of the obstacles (which of them can be near a vehicle)
+    "largest_radius_m",  # the obstacles' largest reach (which of them can be near a vehicle)
 ])
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
@@ -30,6 +30,7 @@ GlobalInts = layout("GlobalInts", [
     "vehicle_component", "controller_component", "controller_mav_type", "vehicle_autopilot",
     "controller_autopilot", "vehicle_base_mode", "state_active", "mavlink_version", "frame", "severity",
     "text_length",
+    "moving_obstacles",  # 1: some obstacle moves (rvzcli.core.shapes.row.place at every step)
 ])
 GLOBAL_INTS = end(GlobalInts)
 TEXT_CAPACITY = 50  # STATUSTEXT carries 50 bytes

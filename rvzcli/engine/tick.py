@@ -27,6 +27,8 @@ from rvzcli.control.base import UPDATE_TYPE, Command, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core.frames_compiled import enu_to_geodetic_deg, heading_enu_to_ned
 from rvzcli.core.numerics import hypot2, norm3, round_half_even
+from rvzcli.core.shapes import surface
+from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, place
 from rvzcli.engine.layout import (
     COLLISION,
     DIVERGED,
@@ -392,6 +394,8 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
         for v in range(n):
             if live[v]:
                 step_vehicle(vf[v], vp[v], vi[v, VehicleInts.kind], dt, terms[v])
+        if w.gi[GlobalInts.moving_obstacles] != 0:
+            place(w.obstacles, t)
         code = check_termination(w, t)
         if code != RUNNING:
             return code
@@ -439,7 +443,8 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if abs(x) > bound or abs(y) > bound or abs(z) > bound:
             return finish(w, DIVERGED, v, -1, t)
     hit = check_clearance(vf, vi, w.minc, w.obstacles) if w.minc.shape[1] == w.obstacles.shape[0] else \
-        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs, w.g[Globals.largest_radius_m])
+        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs, w.g[Globals.largest_radius_m],
+                            w.gi[GlobalInts.moving_obstacles] != 0)
     if hit >= 0:
         n = vi.shape[0]
         return finish(w, COLLISION, hit % n, hit // n, t)
@@ -448,17 +453,18 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
 
 @njit(cache=True, _nrt=False)
 def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray) -> int:
-    """Least clearances |p - p_o| - r (math.dist, as CPython) into minc; returns obstacle * n +
-    vehicle of the first collision in the order obstacles, then vehicles (the smallest such code), or -1."""
+    """Least clearances (the signed distance to each obstacle's surface: for a sphere |p - p_o| - r,
+    math.dist as CPython) into minc; returns obstacle * n + vehicle of the first collision in the order
+    obstacles, then vehicles (the smallest such code), or -1."""
     hit = -1
     n = vi.shape[0]
     for v in range(n):
         x, y, z = position(vf, vi, v)
         for i in range(obs.shape[0]):
-            ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3]
+            ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, ObstacleColumns.reach_m]
             dx = x - ox
-            # |dx| - r and then a plain square root (within 3 ulp of the exact norm) rule out the common
-            # cases, no new least clearance and no collision, without the exact norm's cost (a fleet has
+            # |dx| - reach and then a plain square root (within 3 ulp of the exact norm) rule out the common
+            # cases, no new least clearance and no collision, without the exact distance's cost (a fleet has
             # many vehicles far from most obstacles: the first test is one subtraction)
             lower = abs(dx) - r
             if lower >= minc[v, i] and lower >= 0.0:
@@ -467,7 +473,7 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
             if lower >= minc[v, i] and lower >= 0.0:
                 continue
-            c = norm3(dx, dy, dz) - r
+            c = obstacle_distance(obs[i], x, y, z)
             if c < minc[v, i]:
                 minc[v, i] = c
             if c < 0.0 and (hit < 0 or i * n + v < hit):
@@ -476,22 +482,32 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
 
 
 @njit(cache=True, _nrt=False)
+def obstacle_distance(row: np.ndarray, x: float, y: float, z: float) -> float:
+    """The signed distance [m] from (x, y, z) to an obstacle's surface: a sphere's |p - p_o| - r with
+    CPython's correctly rounded norm, the other shapes' by their distance functions."""
+    if row[ObstacleColumns.shape] == SPHERE:
+        return norm3(x - row[0], y - row[1], z - row[2]) - row[3]
+    return surface.distance(row, x, y, z)[0]
+
+
+@njit(cache=True, _nrt=False)
 def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray, order: np.ndarray,
-                        xs: np.ndarray, reach: float) -> int:
+                        xs: np.ndarray, reach: float, moving: bool) -> int:
     """Several pairs: each vehicle's least clearance to any obstacle (minc[v, 0]), and the first
     collision as check_clearance names it. Only obstacles whose x lies within the vehicle's least
-    clearance so far plus `reach` (the largest radius) can come closer: found by bisection in x (order / xs),
-    so the cost per step grows with the vehicles, not with vehicles x obstacles."""
+    clearance so far plus `reach` (the largest reach) can come closer: found by bisection in x (order / xs),
+    so the cost per step grows with the vehicles, not with vehicles x obstacles (moving obstacles: all)."""
     hit = -1
     n = vi.shape[0]
     for v in range(n):
         x, y, z = position(vf, vi, v)
         best = minc[v, 0]
-        lo = np.searchsorted(xs, x - (best + reach), side="left") if math.isfinite(best) else 0
-        hi = np.searchsorted(xs, x + (best + reach), side="right") if math.isfinite(best) else xs.shape[0]
+        bounded = math.isfinite(best) and not moving
+        lo = np.searchsorted(xs, x - (best + reach), side="left") if bounded else 0
+        hi = np.searchsorted(xs, x + (best + reach), side="right") if bounded else xs.shape[0]
         for j in range(lo, hi):
             i = order[j]
-            c = norm3(x - obs[i, 0], y - obs[i, 1], z - obs[i, 2]) - obs[i, 3]
+            c = obstacle_distance(obs[i], x, y, z)
             if c < minc[v, 0]:
                 minc[v, 0] = c
             if c < 0.0 and (hit < 0 or i * n + v < hit):

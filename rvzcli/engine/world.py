@@ -15,6 +15,7 @@ from rvzcli.control.avoidance import obstacle_rows
 from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core import frames
+from rvzcli.core.shapes.row import moving
 from rvzcli.core.world import Clearance
 from rvzcli.engine import messages as msg
 from rvzcli.engine.layout import (
@@ -109,7 +110,8 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         pf[p, PairFloats.landing_time_s] = math.nan
     obstacles = np.ascontiguousarray(obstacle_rows(exp.obstacles))
     g_, gi, plane, text = _globals(exp)
-    g_[Globals.largest_radius_m] = max((o.radius_m for o in exp.obstacles), default=0.0)
+    g_[Globals.largest_radius_m] = max((o.reach_m for o in exp.obstacles), default=0.0)
+    gi[GlobalInts.moving_obstacles] = int(moving(obstacles))
     gi[GlobalInts.write_tlog] = int(write_tlog)
     n_ctrl = ci.shape[0]
     per_tick = 4 * n + n_ctrl * (2 + MAX_SLOTS)  # packets a tick can make at most
