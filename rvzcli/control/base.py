@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 from numba import types as nt
 
-from rvzcli.control import descent
+from rvzcli.control import descent, safety_filter
 from rvzcli.control.avoidance import virtual_force
 from rvzcli.core.layout import end, layout
 from rvzcli.core.numerics import hypot2
@@ -42,11 +42,16 @@ if TYPE_CHECKING:
 
 Known = layout("Known", ["time_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s"])
 Command = layout("Command", ["feedback_x", "feedback_y", "feedback_z", "avoidance_x", "avoidance_y",
-                             "avoidance_z"])
+                             "avoidance_z", "filter"])
+"""A command: the controller's own term, and what avoidance added to it (the virtual force, and the
+safety filter's change); `filter`: what the safety filter did (safety_filter.UNCHANGED, CHANGED,
+INFEASIBLE: braking)."""
 Common = layout("ControllerCommon", [
     "fcr", "safe_distance_m", "paper_clearance",  # virtual force, eq. (11)-(12); paper_clearance 1 or 0
     "descent_kp", "descent_kd", "trigger_distance_m", "landing_altitude_m",  # the descent PD
     "rendezvous_x_m", "rendezvous_y_m",  # the pair's p_r (only the roles that know it read it)
+    "avoidance_method",  # safety_filter.VIRTUAL_FORCE, CBF, VIRTUAL_FORCE_CBF
+    "cbf_margin_m", "cbf_ugv_gain_1_s", "cbf_uav_alpha_1_s", "cbf_uav_alpha_2_s", "cbf_brake_1_s",  # the filter
 ])
 COMMON_SIZE = end(Common)
 
@@ -103,26 +108,49 @@ def heard_all(known: np.ndarray) -> bool:
 @njit(cache=True, _nrt=False)
 def ugv_command(own: np.ndarray, feedback_x: float, feedback_y: float, obstacles: np.ndarray,
                 params: np.ndarray, out: np.ndarray) -> None:
-    """The UGV's velocity command: feedback plus the planar virtual force (UGV at z = 0), eq. (15)/(18)."""
-    fx, fy, _ = virtual_force(own[Known.x_m], own[Known.y_m], 0.0, obstacles, params[Common.fcr],
-                              params[Common.safe_distance_m], params[Common.paper_clearance] != 0.0)
+    """The UGV's velocity command: feedback plus the planar virtual force (UGV at z = 0), eq. (15)/(18);
+    then, with [avoidance] method "cbf" / "virtual_force+cbf", the safety filter."""
+    method = params[Common.avoidance_method]
+    fx = fy = 0.0
+    if method != safety_filter.CBF:
+        fx, fy, _ = virtual_force(own[Known.x_m], own[Known.y_m], 0.0, obstacles, params[Common.fcr],
+                                  params[Common.safe_distance_m], params[Common.paper_clearance] != 0.0)
     out[Command.feedback_x], out[Command.feedback_y], out[Command.feedback_z] = feedback_x, feedback_y, 0.0
     out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, 0.0
+    out[Command.filter] = safety_filter.UNCHANGED
+    if method != safety_filter.VIRTUAL_FORCE:
+        ux, uy, did = safety_filter.filter_ugv(
+            own[Known.x_m], own[Known.y_m], obstacles, params[Common.cbf_margin_m], params[Common.cbf_ugv_gain_1_s],
+            feedback_x + fx, feedback_y + fy)
+        out[Command.avoidance_x], out[Command.avoidance_y], out[Command.filter] = ux - feedback_x, uy - feedback_y, did
 
 
 @njit(cache=True, _nrt=False)
 def uav_command(time_s: float, own: np.ndarray, ugv: np.ndarray, feedback_x: float, feedback_y: float,
                 obstacles: np.ndarray, params: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
-    """The UAV's acceleration command: horizontal feedback, the descent PD, the 3-D virtual force."""
+    """The UAV's acceleration command: horizontal feedback, the descent PD, the 3-D virtual force;
+    then, with [avoidance] method "cbf" / "virtual_force+cbf", the safety filter."""
     ax, ay, az = own[Known.x_m], own[Known.y_m], own[Known.z_m]
     separation = hypot2(ax - ugv[Known.x_m], ay - ugv[Known.y_m])
     vertical = descent.vertical_acceleration(
         time_s, az, own[Known.vz_m_s], separation, memory, params[Common.descent_kp], params[Common.descent_kd],
         params[Common.trigger_distance_m], params[Common.landing_altitude_m])
-    fx, fy, fz = virtual_force(ax, ay, az, obstacles, params[Common.fcr], params[Common.safe_distance_m],
-                               params[Common.paper_clearance] != 0.0)
+    method = params[Common.avoidance_method]
+    fx = fy = fz = 0.0
+    if method != safety_filter.CBF:
+        fx, fy, fz = virtual_force(ax, ay, az, obstacles, params[Common.fcr], params[Common.safe_distance_m],
+                                   params[Common.paper_clearance] != 0.0)
     out[Command.feedback_x], out[Command.feedback_y], out[Command.feedback_z] = feedback_x, feedback_y, vertical
     out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, fz
+    out[Command.filter] = safety_filter.UNCHANGED
+    if method != safety_filter.VIRTUAL_FORCE:
+        p = params
+        u0, u1, u2, did = safety_filter.filter_uav(
+            ax, ay, az, own[Known.vx_m_s], own[Known.vy_m_s], own[Known.vz_m_s], obstacles, p[Common.cbf_margin_m],
+            p[Common.cbf_uav_alpha_1_s], p[Common.cbf_uav_alpha_2_s], p[Common.cbf_brake_1_s],
+            feedback_x + fx, feedback_y + fy, vertical + fz)
+        out[Command.avoidance_x], out[Command.avoidance_y] = u0 - feedback_x, u1 - feedback_y
+        out[Command.avoidance_z], out[Command.filter] = u2 - vertical, did
 
 
 

@@ -21,6 +21,7 @@ Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
     "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
     "largest_radius_m",  # the obstacles' largest reach (which of them can be near a vehicle)
+    "stuck_after_s", "stuck_radius_m", "stuck_goal_distance_m",  # deadlock detection; stuck_after_s 0: off
 ])
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
@@ -35,5 +36,5 @@ GlobalInts = layout("GlobalInts", [
 GLOBAL_INTS = end(GlobalInts)
 TEXT_CAPACITY = 50  # STATUSTEXT carries 50 bytes
 
-RUNNING, LANDED, COLLISION, DIVERGED = 0, 1, 2, 3
+RUNNING, LANDED, COLLISION, DIVERGED, STUCK = 0, 1, 2, 3, 4
 ROW_COLUMNS = 21  # timeseries: rvzcli.engine.results.TIMESERIES_COLUMNS

@@ -25,6 +25,7 @@ class Termination(Enum):
     COLLISION = "collision: a vehicle came within an obstacle's radius of its centre"
     DIVERGED = "diverged: a state became non-finite or left [sim] divergence_distance_m"
     UNREPRESENTABLE = "diverged: a value is not representable on the wire (MAVLink float32 or integer field)"
+    STUCK = "stuck: a vehicle stayed nearly still away from its goal for [sim] stuck_after_s"
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +58,7 @@ class RunMetrics:
     detail: str | None = None  # where the termination happened, when the message alone does not say
     pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
     clearance_to_any: bool = False  # min_clearance_* hold one value, to the nearest obstacle (several pairs)
+    safety_filter: tuple[int, int, int, int] | None = None  # link ticks: UGV changed, infeasible; UAV the same
 
     def rows(self) -> list[Metric]:
         """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
@@ -96,6 +98,12 @@ class RunMetrics:
                    "horizontal UAV-UGV distance at the end"),
             Metric("final_uav_altitude_m", self.final_uav_altitude_m, "m", "UAV altitude at the end"),
         ]
+        if self.safety_filter is not None:  # [avoidance] method with the CBF filter
+            names = ("ugv_filtered", "ugv_filter_infeasible", "uav_filtered", "uav_filter_infeasible")
+            meanings = ("the safety filter changed the UGV's command", "the filter had no solution: the UGV stopped",
+                        "the safety filter changed the UAV's command", "the filter had no solution: the UAV braked")
+            for name, value, meaning in zip(names, self.safety_filter, meanings, strict=True):
+                rows.append(Metric(f"{name}_ticks", value, "ticks", f"link ticks in which {meaning}"))
         if self.clearance_to_any:  # several pairs: one figure per vehicle, to the nearest obstacle
             rows.append(Metric("min_clearance_uav_m", self.min_clearance_uav_m[0], "m",
                                "least |p_a - p_o| - r over the run and every obstacle"))

@@ -12,8 +12,18 @@ from typing import TYPE_CHECKING, overload
 
 import numpy as np
 
-from rvzcli.config.experiment import Experiment
-from rvzcli.engine.layout import COLLISION, DIVERGED, LANDED, ControllerInts, GlobalInts, Globals, PairFloats, PairInts
+from rvzcli.config.experiment import AvoidanceMethod, Experiment
+from rvzcli.engine.layout import (
+    COLLISION,
+    DIVERGED,
+    LANDED,
+    STUCK,
+    ControllerInts,
+    GlobalInts,
+    Globals,
+    PairFloats,
+    PairInts,
+)
 from rvzcli.engine.metrics import RunMetrics, Termination
 from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
@@ -69,7 +79,8 @@ def termination_of(w: World) -> Termination:
     if w.gi[GlobalInts.unrepresentable] != 0:
         return Termination.UNREPRESENTABLE
     return {LANDED: Termination.LANDED, COLLISION: Termination.COLLISION,
-            DIVERGED: Termination.DIVERGED}.get(int(w.gi[GlobalInts.termination]), Termination.TIME_LIMIT)
+            DIVERGED: Termination.DIVERGED, STUCK: Termination.STUCK}.get(int(w.gi[GlobalInts.termination]),
+                                                                          Termination.TIME_LIMIT)
 
 
 def build_result(run: EngineRun, controller: str, termination: Termination, end_s: float) -> RunResult:
@@ -121,7 +132,7 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
         final_uav_altitude_m=pa[2],
         min_clearance_uav_m=tuple(float(c) for c in w.minc[a, :n_obs]),
         min_clearance_ugv_m=tuple(float(c) for c in w.minc[g, :n_obs]),
-        collision=_collision(run), clearance_to_any=w.pi.shape[0] > 1,
+        collision=_collision(run), clearance_to_any=w.pi.shape[0] > 1, safety_filter=_filter_counts(run, a, g),
     )
 
 
@@ -144,9 +155,21 @@ def _collision(run: EngineRun) -> str | None:
     return f"{who} entered obstacle {int(w.gi[GlobalInts.obstacle]) + 1}"
 
 
+def _filter_counts(run: EngineRun, a: int, g: int) -> tuple[int, int, int, int] | None:
+    """The safety filter's counts of a pair's UGV and UAV (None when the filter is off)."""
+    if run.exp.avoidance.method is AvoidanceMethod.VIRTUAL_FORCE:
+        return None
+    vi = run.world.vi
+    return (int(vi[g, VehicleInts.filtered]), int(vi[g, VehicleInts.filter_infeasible]),
+            int(vi[a, VehicleInts.filtered]), int(vi[a, VehicleInts.filter_infeasible]))
+
+
 def _detail(run: EngineRun, termination: Termination, end_s: float) -> str | None:
     if termination in (Termination.UNREPRESENTABLE, Termination.DIVERGED):
         return f"at t = {end_s:.3f} s"
+    if termination is Termination.STUCK:
+        who = run.vehicles[int(run.world.gi[GlobalInts.who])]
+        return f"the {who.name} (system id {who.system_id}) at t = {end_s:.3f} s"
     return None
 
 

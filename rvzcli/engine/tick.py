@@ -29,11 +29,13 @@ from rvzcli.core.frames_compiled import enu_to_geodetic_deg, heading_enu_to_ned
 from rvzcli.core.numerics import hypot2, norm3, round_half_even
 from rvzcli.core.shapes import surface
 from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, place
+from rvzcli.engine import deadlock
 from rvzcli.engine.layout import (
     COLLISION,
     DIVERGED,
     LANDED,
     RUNNING,
+    STUCK,
     ControllerInts,
     GlobalInts,
     Globals,
@@ -255,6 +257,9 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
             vf[FB + i] = outs[j, Command.feedback_x + i]
             vf[OA + i] = outs[j, Command.avoidance_x + i]
         vis[targets[j], VehicleInts.commanded] = 1
+        did = outs[j, Command.filter]
+        if did != 0.0:
+            vis[targets[j], VehicleInts.filtered if did == 1.0 else VehicleInts.filter_infeasible] += 1
 
 
 @njit(cache=True, _nrt=False)
@@ -379,7 +384,7 @@ def effort_terms(vf: np.ndarray, vi: np.ndarray) -> tuple:
 @njit(cache=True, _nrt=False)
 def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
     """The plants from tick k to tick k + 1 at step_s, with the metrics and the termination checks
-    (divergence, collision, landing, in that order) after every step. A pair whose UAV has landed is
+    (divergence, collision, landing, deadlock, in that order) after every step. A pair whose UAV has landed is
     frozen (the UAV sits on the deck; its metrics stop, as a single pair's do when its run ends)."""
     vf, vi, vp, g = w.vf, w.vi, w.vp, w.g
     dt, tick = g[Globals.step_s], g[Globals.tick_s]
@@ -448,7 +453,12 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
     if hit >= 0:
         n = vi.shape[0]
         return finish(w, COLLISION, hit % n, hit // n, t)
-    return check_landing(w, t)
+    code = check_landing(w, t)
+    if code == RUNNING and w.g[Globals.stuck_after_s] > 0.0:
+        stuck = deadlock.stuck_vehicle(w, t)
+        if stuck >= 0:
+            return finish(w, STUCK, stuck, -1, t)
+    return code
 
 
 @njit(cache=True, _nrt=False)

@@ -11,12 +11,13 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.config.experiment import Experiment, UavSpec, UgvSpec
+from rvzcli.control import safety_filter
 from rvzcli.control.avoidance import obstacle_rows
-from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known
+from rvzcli.control.base import COMMON_SIZE, Command, Common, ControllerPlugin, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core import frames
 from rvzcli.core.shapes.row import moving
-from rvzcli.core.world import Clearance
+from rvzcli.core.world import AvoidanceMethod, Clearance
 from rvzcli.engine import messages as msg
 from rvzcli.engine.layout import (
     CONTROLLER_INTS,
@@ -46,6 +47,8 @@ CONTROLLER_COMPONENT = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
 TYPE_MASK = {KIND_UAV: 3135, KIND_UGV: 3527}  # set bits ignore: UAV afx/afy/afz, UGV vx/vy/vz
 MAV_TYPE = {KIND_UAV: mavlink2.MAV_TYPE_QUADROTOR, KIND_UGV: mavlink2.MAV_TYPE_GROUND_ROVER}
 DESCENT_STARTED_TEXT = "rvz: descent started"  # a controller's STATUSTEXT in the tick its descent starts
+METHOD_CODE = {AvoidanceMethod.VIRTUAL_FORCE: safety_filter.VIRTUAL_FORCE, AvoidanceMethod.CBF: safety_filter.CBF,
+               AvoidanceMethod.VIRTUAL_FORCE_CBF: safety_filter.VIRTUAL_FORCE_CBF}
 PARAM_COLUMNS = max(uav_autopilot.PARAMS_SIZE, ugv_autopilot.PARAMS_SIZE)
 
 World = namedtuple("World", [
@@ -122,7 +125,8 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         vf, vi, vp, np.full((n, columns), math.inf), obstacles, order, np.ascontiguousarray(obstacles[order, 0]),
         allowed, by_sysid,
         ci, heard, targets, np.full((n_ctrl, MAX_SLOTS, len(Known)), math.nan), cparams, memory,
-        np.zeros((n_ctrl, MAX_SLOTS, 6)), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
+        np.zeros((n_ctrl, MAX_SLOTS, len(Command))), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane,
+        text,
         tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
         np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)),
         *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
@@ -151,6 +155,7 @@ def _vehicle_rows(v: Vehicle, spec: UavSpec | UgvSpec, vf: np.ndarray, vi: np.nd
         vf[:skid_steer.STATE_SIZE] = skid_steer.initial_state(s.position_m, s.heading_rad)  # type: ignore[attr-defined]
         vp[:ugv_autopilot.PARAMS_SIZE] = ugv_autopilot.params_row(s.x_icr_m, s.x0_m)  # type: ignore[attr-defined]
     vf[VehicleFloats.landing_time_s] = vf[VehicleFloats.hold_start_s] = vf[VehicleFloats.first_hold_s] = math.nan
+    vf[VehicleFloats.stuck_anchor_s] = math.nan
     vi[VehicleInts.kind], vi[VehicleInts.system_id], vi[VehicleInts.pair] = v.kind, v.system_id, v.pair
     vi[VehicleInts.mav_type], vi[VehicleInts.type_mask] = MAV_TYPE[v.kind], TYPE_MASK[v.kind]
     vi[VehicleInts.clock_ms] = vi[VehicleInts.last_setpoint_ms] = -1
@@ -206,6 +211,10 @@ def _common(exp: Experiment, ugv: UgvSpec) -> np.ndarray:
     row[Common.descent_kp], row[Common.descent_kd], row[Common.trigger_distance_m] = d.kp, d.kd, d.trigger_distance_m
     row[Common.landing_altitude_m] = exp.rendezvous.landing_altitude_m
     row[Common.rendezvous_x_m], row[Common.rendezvous_y_m] = _rendezvous(exp, ugv)[:2]
+    row[Common.avoidance_method] = METHOD_CODE[a.method]
+    row[Common.cbf_margin_m], row[Common.cbf_ugv_gain_1_s] = a.cbf_margin_m, a.cbf_ugv_gain_1_s
+    row[Common.cbf_uav_alpha_1_s], row[Common.cbf_uav_alpha_2_s] = a.cbf_uav_gains_1_s
+    row[Common.cbf_brake_1_s] = a.cbf_brake_1_s
     return row
 
 
@@ -233,6 +242,8 @@ def _globals(exp: Experiment) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     g[Globals.lost_link_timeout_s], g[Globals.lost_link_brake_1_s] = exp.link.lost_link_timeout_s, \
         exp.link.lost_link_brake_1_s
     g[Globals.home_altitude_m], g[Globals.two] = exp.home.altitude_m, 2.0
+    g[Globals.stuck_after_s], g[Globals.stuck_radius_m] = exp.sim.stuck_after_s, exp.sim.stuck_radius_m
+    g[Globals.stuck_goal_distance_m] = exp.sim.stuck_goal_distance_m
     gi[GlobalInts.substeps] = exp.substeps_per_tick
     gi[GlobalInts.heartbeat_every] = max(1, round(exp.link.rate_hz / exp.link.heartbeat_hz))
     gi[GlobalInts.epoch_us] = exp.sim.epoch_unix_s * 1_000_000

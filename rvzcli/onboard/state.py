@@ -20,6 +20,7 @@ VehicleFloats = layout("VehicleFloats", [
     "effort_controller", "effort_total", "distance_m",  # eq. (24) readings and path length
     "landing_time_s",  # UAV: when it landed on its UGV (NaN: not yet)
     "heard_s", "hold_start_s", "held_s", "first_hold_s",  # lost-link failsafe bookkeeping
+    "stuck_anchor_x", "stuck_anchor_y", "stuck_anchor_z", "stuck_anchor_s",  # deadlock detection (engine.deadlock)
 ], start=STATE_COLUMNS)
 VEHICLE_FLOATS = end(VehicleFloats)
 
@@ -31,6 +32,7 @@ VehicleInts = layout("VehicleInts", [
     "commanded",  # 1 once an in-process controller commanded it
     "external",  # 1: no in-process controller: its setpoints come from beyond the process
     "has_setpoint", "holding", "holds",
+    "filtered", "filter_infeasible",  # link ticks whose command the safety filter changed / found infeasible
 ])
 VEHICLE_INTS = end(VehicleInts)
 REFUSED_FIRST = VehicleInts.refused_0

@@ -5,7 +5,8 @@ or a cylinder's radius (0 for a box); reach_m: the radius of the smallest sphere
 holds the whole shape (no point of it is farther: used to rule obstacles out cheaply); shape: the
 shape's code (SPHERE 0, CYLINDER 1, BOX 2); half_*: half the cylinder's height, half the box's edges;
 cos_yaw, sin_yaw: the box's rotation about z (counter-clockwise from east); vx, vy, vz: the constant
-velocity [m/s]; x0_m, y0_m, z0_m: the centre at t = 0.
+velocity [m/s]; x0_m, y0_m, z0_m: the centre at t = 0; cbf_*: the constraint the safety filter
+(rvzcli.control.safety_filter) derived from this obstacle for the command it is filtering.
 Columns 0-3 are those a plug-in written before shapes existed reads (x, y, z, radius).
 """
 
@@ -23,6 +24,7 @@ from rvzcli.core.world import Obstacle, Shape
 ObstacleColumns = layout("ObstacleColumns", [
     "x_m", "y_m", "z_m", "radius_m", "reach_m", "shape", "half_height_m", "half_x_m", "half_y_m", "half_z_m",
     "cos_yaw", "sin_yaw", "vx_m_s", "vy_m_s", "vz_m_s", "x0_m", "y0_m", "z0_m",
+    "cbf_ax", "cbf_ay", "cbf_az", "cbf_b",  # the safety filter's constraint A u >= b (its scratch)
 ])
 OBSTACLE_COLUMNS = end(ObstacleColumns)
 SPHERE, CYLINDER, BOX = 0, 1, 2
