@@ -26,6 +26,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import tomlkit
 
+from rvzcli.config import fields as obstacle_fields
 from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, ControllerPlacement, Derived, Section
 from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
@@ -160,7 +161,7 @@ class ControllerIds(NamedTuple):
 SECTION_TYPES: dict[str, type] = {
     "sim": SimSpec, "link": LinkSpec, "uav": UavSpec, "ugv": UgvSpec, "rendezvous": RendezvousSpec,
     "obstacles": Obstacle, "avoidance": AvoidanceParams, "consensus": ConsensusSpec, "joint": JointSpec,
-    "descent": DescentSpec, "home": Geodetic,
+    "descent": DescentSpec, "home": Geodetic, "field": obstacle_fields.FieldSpec,
 }
 
 
@@ -367,6 +368,7 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
                               f"on the ground), got {rendezvous.point_m[2]:g}")
     uavs, ugvs = _read_vehicles(data, rendezvous.point_m, source)
     obstacles = [_obstacle(values, label, source) for label, values in _read_section(data, "obstacles", source)]
+    obstacles += _field(data, uavs, ugvs, source)
     _check_obstacles(obstacles, uavs, ugvs, source)
     singles = {name: _read_single(data, name, source) for name in ("avoidance", "consensus", "joint", "descent",
                                                                     "home")}
@@ -427,6 +429,26 @@ def _lands_on(value: int | None, ugv_ids: Sequence[int], label: str, source: str
     if value not in ugv_ids:
         raise _error(source, label, "lands_on", f"no UGV has system id {value} (UGV system ids: {ids})")
     return value
+
+
+def _field(data: Mapping[str, Any], uavs: Sequence[tuple[str, UavSpec]], ugvs: Sequence[tuple[str, UgvSpec]],
+           source: str) -> list[Obstacle]:
+    """The obstacles of the [field] section, if the file has one (rvzcli.config.fields)."""
+    entries = _read_section(data, "field", source)
+    if not entries:
+        return []
+    spec = obstacle_fields.FieldSpec(**entries[0][1])
+    for key in ("radius_range_m", "height_range_m"):
+        low, high = getattr(spec, key)
+        if low > high:
+            raise _error(source, "field", key, f"the first entry is the least, got [{low:g}, {high:g}]")
+    region = spec.region_m
+    if region is not None and not (region[0] < region[2] and region[1] < region[3]):
+        raise _error(source, "field", "region_m", "must be [x_min, y_min, x_max, y_max] with x_min < x_max and "
+                     f"y_min < y_max, got {list(region)}")
+    starts = [u.position_m[:2] for _, u in uavs] + [g.position_m for _, g in ugvs]
+    points = [g.rendezvous_point_m[:2] for _, g in ugvs]
+    return obstacle_fields.generate(spec, starts, points, (ugvs[0][1].position_m, ugvs[0][1].rendezvous_point_m[:2]))
 
 
 _SHAPE_KEYS = {Shape.SPHERE: ("radius_m",), Shape.CYLINDER: ("radius_m", "height_m"),
@@ -611,7 +633,7 @@ def to_toml(exp: Experiment) -> str:
     each as [uav]/[ugv] tables, several as [[uav]]/[[ugv]] arrays; obstacles last."""
     doc = tomlkit.document()
     doc.add(tomlkit.comment(f"Resolved experiment as run by rvz (from {exp.source})."))
-    for declared in (*(s for s in SCHEMA if s.name != "obstacles"), schema_section("obstacles")):
+    for declared in (*(s for s in SCHEMA if s.name not in ("obstacles", "field")), schema_section("obstacles")):
         tables = [_table_of(exp, declared, spec) for spec in _section_specs(exp, declared.name)]
         if declared.array and not (declared.table_allowed and len(tables) == 1):
             entries = tomlkit.aot()

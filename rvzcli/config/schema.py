@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from enum import Enum, StrEnum
 from typing import Any
 
-from rvzcli.core.world import AvoidanceMethod, Clearance, Shape
+from rvzcli.core.world import AvoidanceMethod, Clearance, FieldPreset, Shape
 
 
 class BadValue(ValueError):
@@ -349,6 +349,33 @@ SCHEMA: tuple[Section, ...] = (
             default=(0.0, 0.0, 0.0), quiet=True),
     ), array=True, required=False, doc="Obstacles, one [[obstacles]] entry each; none if left out. "
        "Every vehicle avoids every obstacle."),
+    Section("field", (
+        Key("preset", Choice(FieldPreset), "", '"forest": trees (vertical cylinders on the ground) at random in '
+            'region_m; "corridor": two walls along the UGV\'s straight path to p_r, trees between them; '
+            '"wall-with-gap": a wall across that path with one gap at a random place'),
+        Key("seed", Integer(0, 2**63 - 1), "", "the field's random draws (numpy default_rng(seed)); the same seed "
+            "gives the same field", default=0),
+        Key("region_m", VEC4, "m", "forest: where the trees stand, [x_min, y_min, x_max, y_max]",
+            default=Derived("the box around every start and rendezvous point, 1 m wider on each side")),
+        Key("count", Integer(0, 100_000), "", "how many trees", default=Derived("density_per_m2 x the area")),
+        Key("density_per_m2", NUMBER, "1/m^2", "trees per square metre of region_m (corridor: of the corridor)",
+            default=0.1, check=NON_NEGATIVE),
+        Key("radius_range_m", VEC2, "m", "[least, largest] tree radius, drawn uniformly", default=(0.15, 0.4),
+            check=POSITIVE),
+        Key("height_range_m", VEC2, "m", "[least, largest] tree height, drawn uniformly", default=(3.0, 8.0),
+            check=POSITIVE),
+        Key("min_gap_m", NUMBER, "m", "least horizontal gap between two trees' (and a tree's and a wall's "
+            "centre line's) surfaces", default=0.5, check=NON_NEGATIVE),
+        Key("clear_radius_m", NUMBER, "m", "no tree within this (horizontally) of a vehicle's start or a "
+            "rendezvous point", default=1.0, check=NON_NEGATIVE),
+        Key("corridor_width_m", NUMBER, "m", "corridor: the free width between the walls", default=2.0,
+            check=POSITIVE),
+        Key("gap_width_m", NUMBER, "m", "wall-with-gap: the gap's width", default=1.2, check=POSITIVE),
+        Key("wall_length_m", NUMBER, "m", "wall-with-gap: the wall's length", default=6.0, check=POSITIVE),
+        Key("wall_height_m", NUMBER, "m", "height of the walls (boxes on the ground)", default=2.0, check=POSITIVE),
+        Key("wall_thickness_m", NUMBER, "m", "thickness of the walls", default=0.3, check=POSITIVE),
+    ), required=False, doc="A generated obstacle field (rvzcli.config.fields), added to the [[obstacles]]; the "
+       "resolved experiment.toml of a run lists its obstacles as [[obstacles]] instead."),
     Section("avoidance", (
         Key("fcr", NUMBER, "m^4/s (UGV), m^4/s^2 (UAV)", "repelling force constant of the virtual force",
             paper="F_cr, eq. (12)", check=NON_NEGATIVE),

@@ -60,3 +60,11 @@ class AvoidanceParams:
     cbf_ugv_gain_1_s: float = 1.0  # alpha of dh/dt >= -alpha h [1/s]
     cbf_uav_gains_1_s: tuple[float, float] = (1.0, 2.0)  # alpha_1, alpha_2 of the exponential CBF [1/s]
     cbf_brake_1_s: float = 2.0  # infeasible: a = -k v (UAV), stop (UGV) [1/s]
+
+
+class FieldPreset(Enum):
+    """A generated obstacle field's layout ([field] preset; rvzcli.config.fields)."""
+
+    FOREST = "forest"
+    CORRIDOR = "corridor"
+    WALL_WITH_GAP = "wall-with-gap"

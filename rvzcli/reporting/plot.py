@@ -18,13 +18,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from rvzcli.config.experiment import ExperimentError, load_experiment
 from rvzcli.core.errors import RvzError
-from rvzcli.core.world import Clearance, Obstacle
+from rvzcli.core.world import Clearance, Obstacle, Shape
 from rvzcli.reporting.choices import PlotFormat
 from rvzcli.reporting.logread import tlog_of
 from rvzcli.reporting.series import RunSeries, Setpoints, extract_series
@@ -125,6 +126,45 @@ def _sphere(ax: object, centre: Sequence[float], radius: float, solid: bool, **s
         ax.plot_wireframe(*xyz, rstride=2, cstride=2, **style)  # type: ignore[attr-defined]
 
 
+def _footprint(o: Obstacle, grow: float, n: int = 30) -> tuple[np.ndarray, np.ndarray]:
+    """The outline (x, y) of a cylinder's or box's footprint, grown by `grow` m (rounded corners)."""
+    cx, cy = o.position_m[0], o.position_m[1]
+    if o.shape is Shape.CYLINDER:
+        x, y = _circle(o.radius_m + grow)  # type: ignore[operator]
+        return cx + x, cy + y
+    hx, hy = o.size_m[0] / 2, o.size_m[1] / 2  # type: ignore[index]
+    xs, ys = [], []
+    for k, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):  # corners, counter-clockwise
+        a = np.linspace(k * np.pi / 2, (k + 1) * np.pi / 2, n if grow > 0 else 1)
+        xs.append(sx * hx + grow * np.cos(a))
+        ys.append(sy * hy + grow * np.sin(a))
+    x, y = np.concatenate([*xs, xs[0][:1]]), np.concatenate([*ys, ys[0][:1]])
+    c, s = np.cos(o.yaw_rad), np.sin(o.yaw_rad)
+    return cx + c * x - s * y, cy + s * x + c * y
+
+
+def _draw_shape(ax3: object, top: Axes, o: Obstacle, q: float) -> None:
+    """A cylinder or box (at t = 0) in the 3-D view and the top view, its detection zone (surface
+    distance d < q) dashed; a moving obstacle's velocity as an arrow (10 s of travel)."""
+    c = o.position_m
+    if o.shape is not Shape.SPHERE:
+        low, high = (c[2] - o.height_m / 2, c[2] + o.height_m / 2) if o.shape is Shape.CYLINDER else \
+            (c[2] - o.size_m[2] / 2, c[2] + o.size_m[2] / 2)  # type: ignore[index, operator]
+        x, y = _footprint(o, 0.0)
+        low = max(low, 0.0)
+        for z in (low, high):  # outlines of the bottom and the top, and the vertical edges
+            ax3.plot(x, y, np.full_like(x, z), color="black", linewidth=1.0)  # type: ignore[attr-defined]
+        for k in range(0, len(x) - 1, max(1, (len(x) - 1) // 8)):
+            ax3.plot([x[k], x[k]], [y[k], y[k]], [low, high], color="black", linewidth=1.0)  # type: ignore[attr-defined]
+        top.fill(x, y, color="black", alpha=0.8)
+        zx, zy = _footprint(o, q)
+        top.plot(zx, zy, color="grey", linestyle="--", linewidth=1.0)
+    if any(o.velocity_m_s):
+        v = o.velocity_m_s
+        top.annotate("", (c[0] + 10 * v[0], c[1] + 10 * v[1]), (c[0], c[1]),
+                     arrowprops={"arrowstyle": "->", "color": "purple"})
+
+
 def _circle(radius: float, n: int = 120) -> tuple[np.ndarray, np.ndarray]:
     a = np.linspace(0.0, 2.0 * np.pi, n)
     return radius * np.cos(a), radius * np.sin(a)
@@ -147,6 +187,10 @@ def trajectories_figure(runs: Sequence[LoadedRun]) -> Figure:
         handles: list[Line2D] = []
         if scene is not None:
             for i, o in enumerate(scene.obstacles):
+                if o.shape is not Shape.SPHERE or any(o.velocity_m_s):
+                    _draw_shape(ax3, top, o, scene.safe_distance_m)
+                if o.shape is not Shape.SPHERE:
+                    continue
                 c, zone = o.position_m, scene.zone_radius_m(o)
                 _sphere(ax3, c, o.radius_m, True, color="black", alpha=0.8, linewidth=0)
                 _sphere(ax3, c, zone, False, color="grey", linewidth=0.3, alpha=0.4)
