@@ -9,6 +9,7 @@ import typer
 from rvzcli.cli import (
     bench_commands,
     design_commands,
+    environments_commands,
     keys_commands,
     live_commands,
     run_commands,
@@ -30,6 +31,7 @@ telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
 bench_commands.register(app)
+environments_commands.register(app)
 keys_commands.register(app)
 
 
