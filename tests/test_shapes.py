@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import EXPERIMENTS
 
+from conftest import EXPERIMENTS
 from rvzcli.config.experiment import ExperimentError, load_raw, parse_experiment, parse_experiment_data, to_toml
 from rvzcli.control.avoidance import obstacle_force
 from rvzcli.core.shapes import surface
