@@ -137,6 +137,8 @@ def refused(data: dict, **match: str) -> str:
 
 def with_value(data: dict, section: str, key: str, value: object, entry: int | None = None) -> dict:
     out = copy.deepcopy(data)
+    if section not in out:  # an optional section scenario1.toml leaves out: its least table
+        out[section] = dict(OPTIONAL_TABLES[section])
     table = out[section] if entry is None else out[section][entry]
     if value is DELETE:
         del table[key]
@@ -146,6 +148,7 @@ def with_value(data: dict, section: str, key: str, value: object, entry: int | N
 
 
 DELETE = object()
+OPTIONAL_TABLES = {"field": {"preset": "forest"}}
 # (section as in scenario1.toml, its label in messages, the table's entry in the raw data)
 SINGLE_TABLES = [(s.name, "obstacles 1" if s.name == "obstacles" else s.name, 0 if s.array and
                   not s.table_allowed else None) for s in SCHEMA]
@@ -192,6 +195,8 @@ def test_the_schema_and_the_dataclasses_have_the_same_keys():
 
 def test_scenario1_sets_every_key_without_a_default():
     for name, _, entry in SINGLE_TABLES:
+        if name in OPTIONAL_TABLES:  # a section scenario1.toml does without
+            continue
         table = BASE[name] if entry is None else BASE[name][entry]
         required = {k.name for k in section(name).keys if k.required}
         assert required <= set(table), name
