@@ -117,3 +117,17 @@ def test_cbf_keeps_every_clearance_where_the_virtual_force_fails(preset: str, se
             rows = obstacle_rows(exp.obstacles)
             h = min(surface.distance(row, r[4], r[5], 0.0)[0] for row in rows for r in ts[::25])
             assert h - exp.avoidance.cbf_margin_m >= -0.01 and math.isfinite(h)
+
+
+def test_environments_study_rows_and_rates(tmp_path):
+    from rvzcli.studies import environments as study
+    from rvzcli.studies.sweep import serial_backend
+
+    settings = study.StudySettings(EXPERIMENTS / "scenario1.toml", duration_s=20.0)
+    rows = study.run_study(tmp_path, settings, [study.FieldCase(0, "wall-with-gap", 0.1, 100)], serial_backend)
+    assert len(rows) == len(study.METHODS) * len(study.CONTROLLERS) == len(study.read_rows(tmp_path / "runs.csv"))
+    assert {r["method"] for r in rows} == set(study.METHODS) and all(r["obstacles"] == 2 for r in rows)
+    rates = study.rate_rows(rows)
+    assert len(rates) == 6 and all(abs(sum(r[3:8]) - 100.0) < 1e-6 for r in rates)
+    filtered = [r for r in rows if r["method"] != "virtual_force"]
+    assert all(r["min_clearance_m"] >= 0.0 for r in filtered)  # the filter's runs: never inside an obstacle

@@ -29,7 +29,8 @@ CONTROLLERS = (ControllerChoice.CONSENSUS, ControllerChoice.JOINT)
 DEFAULT_FIELDS = (("forest", 0.1), ("forest", 0.2), ("forest", 0.3), ("wall-with-gap", 0.1), ("corridor", 0.3))
 RUNS_FILE, RATES_FILE = "runs.csv", "rates.csv"
 RUN_COLUMNS = ("run", "field", "preset", "density_per_m2", "seed", "obstacles", "controller", "method",
-               "termination", "end_time_s", "landing_time_s", "min_clearance_ugv_m", "min_clearance_uav_m",
+               "termination", "end_time_s", "landing_time_s", "final_ugv_to_rendezvous_m", "min_clearance_ugv_m",
+               "min_clearance_uav_m",
                "min_clearance_m", "ugv_filtered_ticks", "ugv_filter_infeasible_ticks", "uav_filtered_ticks",
                "uav_filter_infeasible_ticks")
 TERMINATIONS = ("landed", "stuck", "collision", "time_limit", "diverged")
@@ -96,9 +97,11 @@ def summarise(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
     ugv, uav = least("min_clearance_ugv_obstacle"), least("min_clearance_uav_obstacle")
     return {"termination": metrics["termination"], "end_time_s": metrics["end_time_s"],
-            "landing_time_s": metrics["landing_time_s"], "min_clearance_ugv_m": ugv, "min_clearance_uav_m": uav,
+            "landing_time_s": metrics["landing_time_s"],
+            "final_ugv_to_rendezvous_m": metrics["final_ugv_to_rendezvous_m"], "min_clearance_ugv_m": ugv,
+            "min_clearance_uav_m": uav,
             "min_clearance_m": min(ugv, uav),
-            **{k: metrics.get(k, 0) for k in RUN_COLUMNS[14:]}}
+            **{k: metrics.get(k, 0) for k in RUN_COLUMNS[-4:]}}
 
 
 def run_study(out: Path, settings: StudySettings, cases: Sequence[FieldCase], backend: Backend | None = None,
