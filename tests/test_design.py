@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +150,24 @@ def test_joint_gain_solves_the_riccati_equation_of_the_hand_written_plant(q_diag
     residual = PLANT_A.T @ p + p @ PLANT_A - p @ PLANT_B @ np.linalg.inv(r) @ PLANT_B.T @ p + q
     assert np.abs(residual).max() < 1e-9 * max(1.0, np.abs(q).max())
     assert max(np.linalg.eigvals(PLANT_A - PLANT_B @ k).real) < 0
+
+
+@pytest.mark.skipif(os.uname().machine not in {"x86_64", "amd64"}, reason="OpenBLAS kernel names of x86-64")
+def test_joint_gain_is_the_same_bits_whatever_blas_kernel_the_cpu_selects():
+    """LAPACK's solution moves in its last bits with the BLAS kernel (FMA or not): the gain must not."""
+    code = ("import scipy.linalg, numpy as np; from rvzcli.control.gains import lqr_gain, JOINT_A, JOINT_B;"
+            "q, r = np.diag([1.0, 1.0]), np.diag([63.48, 137.43]);"
+            "print(repr(scipy.linalg.solve_continuous_are(JOINT_A, JOINT_B, q, r)[0, 1]),"
+            " repr(lqr_gain([1.0, 1.0], [63.48, 137.43])))")
+    seen = {}
+    for kernel in ("Prescott", "Haswell"):  # the portable kernel, and the FMA one of every CPU since 2013
+        env = {**os.environ, "OPENBLAS_CORETYPE": kernel}
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        lapack, gain = out.stdout.split(" ", 1)
+        seen[kernel] = (lapack, gain)
+    assert seen["Prescott"][0] != seen["Haswell"][0]  # LAPACK itself differs between the kernels ...
+    assert seen["Prescott"][1] == seen["Haswell"][1]  # ... the gain rvz flies with does not
 
 
 def test_joint_gain_costs_less_than_every_nearby_gain():
