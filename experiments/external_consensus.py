@@ -13,6 +13,9 @@ time_boot_ms, computes both controllers from those float32 values exactly as rvz
 controllers do (so a lock-step run reproduces the in-process run), and sends each vehicle a
 SET_POSITION_TARGET_LOCAL_NED stamped with that time_boot_ms, which is how rvz recognises the answer
 to a tick: the UGV a velocity (type_mask 3527), the UAV an acceleration (3135), in the NED frame.
+When rvz sends a tick's telemetry again (lock-step: an answer or a telemetry packet was lost), the
+controller answers that tick again with the same setpoints; telemetry older than the newest it has
+(reordered on the way) is ignored.
 It speaks as two MAVLink systems, [link] ugv_controller_id and uav_controller_id, and with
 --signing-key-file signs every packet (MAVLink 2 signing). It stops when both vehicles report
 MAV_STATE_POWEROFF (the run ended), or after --timeout seconds without telemetry.
@@ -137,6 +140,11 @@ class UavController:
         return ux + fx, uy + fy, uz + fz
 
 
+def newer_or_same(ms: int, than_ms: int) -> bool:
+    """time_boot_ms order, with its wrap at 2^32 ms (49.7 days)."""
+    return (ms - than_ms) % 2**32 < 2**31
+
+
 def enu(n: float, e: float, d: float) -> tuple[float, float, float]:
     """MAVLink local NED (x north, y east, z down) to the paper's frame (x east, y north, z up)."""
     return e, n, -d
@@ -175,7 +183,17 @@ def run(args: argparse.Namespace) -> int:
     heartbeats()  # tells a listening `rvz serve` where we are
     latest: dict[int, mavlink2.MAVLink_local_position_ned_message] = {}
     powered_off: set[int] = set()
-    answered_ms, ticks = -1, 0
+    answered_ms, ticks, repeated = -1, 0, set()  # repeated: vehicles whose answered tick came again
+    answer: tuple[int, tuple[float, float, float], tuple[float, float, float]] | None = None
+
+    def send(ms: int, vel: tuple[float, float, float], acc: tuple[float, float, float]) -> None:
+        ugv_mav.set_position_target_local_ned_send(
+            ms, s.ugv_id, AUTOPILOT_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY,
+            0.0, 0.0, 0.0, vel[1], vel[0], -vel[2], 0.0, 0.0, 0.0, 0.0, 0.0)
+        uav_mav.set_position_target_local_ned_send(
+            ms, s.uav_id, AUTOPILOT_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED, ACCELERATION_ONLY,
+            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, acc[1], acc[0], -acc[2], 0.0, 0.0)
+
     last_heard = next_heartbeat = time.monotonic()
     while powered_off != {s.uav_id, s.ugv_id}:
         now = time.monotonic()
@@ -195,20 +213,24 @@ def run(args: argparse.Namespace) -> int:
             if msg.system_status == mavlink2.MAV_STATE_POWEROFF:
                 powered_off.add(msg.get_srcSystem())
             continue
-        latest[msg.get_srcSystem()] = msg
+        source, previous = msg.get_srcSystem(), latest.get(msg.get_srcSystem())
+        if previous is not None and not newer_or_same(msg.time_boot_ms, previous.time_boot_ms):
+            continue  # overtaken on the way by a later tick's
+        latest[source] = msg
+        if msg.time_boot_ms == answered_ms and answer is not None:  # the tick sent again: answer it again
+            repeated.add(source)
+            if repeated >= {s.uav_id, s.ugv_id}:
+                repeated.clear()
+                send(*answer)
+            continue
         a, g = latest.get(s.uav_id), latest.get(s.ugv_id)
-        if a is None or g is None or a.time_boot_ms != g.time_boot_ms or a.time_boot_ms == answered_ms:
+        if a is None or g is None or a.time_boot_ms != g.time_boot_ms:
             continue
         ms = answered_ms = a.time_boot_ms  # both vehicles' telemetry of one tick: answer it, stamped with it
+        repeated.clear()
         pa, va, pg = enu(a.x, a.y, a.z), enu(a.vx, a.vy, a.vz), enu(g.x, g.y, g.z)
-        vel = ugv_command(pg, pa, s)
-        acc = uav.command(ms / 1000.0, pa, va, pg)
-        ugv_mav.set_position_target_local_ned_send(
-            ms, s.ugv_id, AUTOPILOT_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY,
-            0.0, 0.0, 0.0, vel[1], vel[0], -vel[2], 0.0, 0.0, 0.0, 0.0, 0.0)
-        uav_mav.set_position_target_local_ned_send(
-            ms, s.uav_id, AUTOPILOT_COMPONENT, mavlink2.MAV_FRAME_LOCAL_NED, ACCELERATION_ONLY,
-            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, acc[1], acc[0], -acc[2], 0.0, 0.0)
+        answer = (ms, ugv_command(pg, pa, s), uav.command(ms / 1000.0, pa, va, pg))
+        send(*answer)
         ticks += 1
     if not args.quiet:
         started = "never" if uav.descent_started_s is None else f"at {uav.descent_started_s:.2f} s"

@@ -124,7 +124,11 @@ class WaitingPort:
     def __init__(self, clock: SteppedClock) -> None:
         self.clock = clock
         self.peers: list = []
+        self.gone: list = []
         self.waits: list[float] = []
+
+    def drop_silent(self, _timeout_s: float) -> list:
+        return []
 
     def receive(self, timeout_s: float) -> list:
         self.waits.append(timeout_s)
@@ -207,7 +211,9 @@ def invoke(*args: str):
     (["simulate", "--link", "tcp:127.0.0.1:5760"], "unknown link type 'tcp'"),
     (["simulate", "--link", "udpout:127.0.0.1:http"], "the port must be a number"),
     (["simulate", "--link", "udpout:127.0.0.1:14550", "--speed", "0"], "--speed must be > 0"),
-    (["serve", "--mode", "lockstep", "--speed", "3"], "--speed applies to --mode realtime only"),
+    (["serve", "--mode", "lockstep", "--speed", "inf"], "--speed inf: a lost controller's ticks would run unpaced"),
+    (["serve", "--retry-interval", "0"], "--retry-interval must be > 0"),
+    (["serve", "--lost-limit", "nan"], "--lost-limit must be > 0"),
     (["serve", "--signing-key-file", "/nonexistent/key"], "no such signing key file"),
     (["serve", "--answer-timeout", "-1"], "--answer-timeout must be > 0"),
 ])
@@ -247,13 +253,15 @@ def test_serve_with_signing_shows_the_refused_unsigned_setpoints_in_its_summary(
     thread = unsigned.start()  # greets until rvz serve, started below, has bound its port and answers
     out = tmp_path / "run"
     result = invoke("serve", str(short_experiment_file), "--link", f"udpin:127.0.0.1:{port}", "--signing-key-file",
-                    str(key_file), "--connect-timeout", "10", "--out", str(out), "-q")
+                    str(key_file), "--connect-timeout", "10", "--answer-timeout", "0.5", "--speed", "50",
+                    "--lost-limit", "20", "--out", str(out), "-q")
     thread.join(10)
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
     ticks = round(12.0 * 50)
-    # A refused setpoint does not answer a tick: lock-step waits once, then goes on without the controller,
-    # so how many of its setpoints arrive (all refused) before the run ends depends on the machine.
+    # A refused setpoint does not answer a tick: lock-step waits once, then the controller counts as lost and
+    # the run goes on paced (here 50x real time), so how many of its setpoints arrive (all refused) before the
+    # run ends depends on the machine.
     metrics = read_metrics(out)
     refused = int(metrics["setpoints_refused_ugv_unsigned"])
     assert 1 <= refused <= ticks

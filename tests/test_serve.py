@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import subprocess
 import sys
@@ -91,7 +92,8 @@ def hover_and_drive(ms: int, _latest) -> list[bytes]:
 
 def test_lost_link_holds_after_the_timeout_and_the_run_reports_it(tmp_path):
     exp = shortened(scenario(1), 5.0)
-    run = start_run(exp, tmp_path / "lost", LOCKSTEP)
+    # once the controller counts as lost the ticks are paced to real time x speed: x8 keeps the test short
+    run = start_run(exp, tmp_path / "lost", dataclasses.replace(LOCKSTEP, speed=8.0))
     controller = ScriptedController(run.address, lambda ms, latest: hover_and_drive(ms, latest) if ms < 1000 else [])
     thread = controller.start()
     result = run.join()
@@ -105,6 +107,8 @@ def test_lost_link_holds_after_the_timeout_and_the_run_reports_it(tmp_path):
         assert float(metrics[f"lost_link_held_s_{name}"]) == pytest.approx(
             result.metrics.end_time_s - last_answer_s - timeout_s)
     assert metrics["lockstep_unanswered_ticks"] == "1"  # waited once, then went on without the silent controller
+    assert int(metrics["lockstep_lost_ticks"]) == len(read_rows(run.run_dir)) - 50  # 50 ticks answered
+    assert float(metrics["link_wall_time_s"]) >= LOCKSTEP.answer_timeout_s + (5.0 - 1.0) / 8.0  # never unpaced
     rows = read_rows(run.run_dir)
     t = np.array([float(r["time_s"]) for r in rows])
     ugv_x = np.array([float(r["ugv_x_m"]) for r in rows])
@@ -221,15 +225,16 @@ def test_signed_setpoints_are_obeyed_and_replayed_or_forged_ones_refused(tmp_pat
 
 def test_without_the_key_every_setpoint_is_refused_and_the_vehicles_hold(tmp_path):
     exp = shortened(scenario(1), 2.5)
-    run = start_run(exp, tmp_path / "unsigned", SIGNED)
+    run = start_run(exp, tmp_path / "unsigned", dataclasses.replace(SIGNED, speed=8.0))
     ScriptedController(run.address, signed_answers(None)).start()
     result = run.join()
     m = read_metrics(run.run_dir)
     ticks = len(read_rows(run.run_dir))
     assert result.setpoints_accepted == 0
     # A refused setpoint is not an answer: the first tick waits once (--answer-timeout) for one the vehicle
-    # obeys, then the controller counts as silent and the run goes on without waiting for it; how many of
-    # its (refused) setpoints arrive before the run ends then depends on the machine, so only bounds are fixed.
+    # obeys, then the controller counts as lost and the run goes on paced (real time x 8) without waiting for
+    # it; how many of its (refused) setpoints arrive before the run ends then depends on the machine, so only
+    # bounds are fixed.
     for name in ("uav", "ugv"):
         assert 1 <= int(m[f"setpoints_refused_{name}_unsigned"]) <= ticks
     assert m["lockstep_unanswered_ticks"] == "1"

@@ -104,7 +104,9 @@ Answer = Callable[[int, dict[int, mavlink2.MAVLink_message]], list[bytes]]
 @dataclass
 class ScriptedController:
     """Answers each tick (both vehicles' LOCAL_POSITION_NED with one time_boot_ms) with `answer`'s
-    datagrams, until both vehicles report MAV_STATE_POWEROFF or `timeout_s` passes."""
+    datagrams, until both vehicles report MAV_STATE_POWEROFF or `timeout_s` passes. With `repeats`, a
+    tick sent again (both vehicles' telemetry of the tick last answered) is answered again with the same
+    datagrams; telemetry older than the newest of its vehicle is ignored."""
 
     server: tuple[str, int]
     answer: Answer
@@ -113,6 +115,7 @@ class ScriptedController:
     greetings: int = 0  # heartbeats sent before the server first answered
     received: list[mavlink2.MAVLink_message] = field(default_factory=list)
     finished: bool = False
+    repeats: bool = False
 
     def run(self) -> None:
         peer = Peer(self.server)
@@ -125,7 +128,7 @@ class ScriptedController:
             self.greetings = peer.greetings
             latest: dict[int, mavlink2.MAVLink_message] = {}
             off: set[int] = set()
-            answered = -1
+            answered, sent, again = -1, [], set()
             for m in itertools.chain(first, peer.messages(deadline)):
                 self.received.append(m)
                 if m.get_type() == "HEARTBEAT" and m.system_status == mavlink2.MAV_STATE_POWEROFF:
@@ -135,12 +138,23 @@ class ScriptedController:
                         return
                 if m.get_type() != "LOCAL_POSITION_NED":
                     continue
-                latest[m.get_srcSystem()] = m
-                a, g = latest.get(UAV), latest.get(UGV)
-                if a is None or g is None or a.time_boot_ms != g.time_boot_ms or a.time_boot_ms == answered:
+                before = latest.get(m.get_srcSystem())
+                if self.repeats and before is not None and m.time_boot_ms < before.time_boot_ms:
                     continue
-                answered = a.time_boot_ms
-                for datagram in self.answer(answered, latest):
+                latest[m.get_srcSystem()] = m
+                if m.time_boot_ms == answered:
+                    again.add(m.get_srcSystem())
+                    if self.repeats and again >= {UAV, UGV}:
+                        again.clear()
+                        for datagram in sent:
+                            peer.send(datagram)
+                    continue
+                a, g = latest.get(UAV), latest.get(UGV)
+                if a is None or g is None or a.time_boot_ms != g.time_boot_ms:
+                    continue
+                answered, again = a.time_boot_ms, set()
+                sent = self.answer(answered, latest)
+                for datagram in sent:
                     peer.send(datagram)
                 self.ticks += 1
         finally:

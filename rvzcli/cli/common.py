@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -61,8 +62,11 @@ def user_errors() -> Iterator[None]:
             yield
     except RvzError as exc:
         raise fail(str(exc)) from None
-    except KeyboardInterrupt:
-        raise fail("interrupted; what was written is marked INCOMPLETE", EXIT_INTERRUPTED) from None
+    except KeyboardInterrupt as exc:  # Ctrl-C; in a live run also SIGTERM / SIGHUP (rvzcli.core.interrupts)
+        name = getattr(exc, "signal_name", None)
+        code = 128 + signal.Signals[name].value if name else EXIT_INTERRUPTED
+        raise fail(f"interrupted{f' by {name}' if name else ''}; what was written is marked INCOMPLETE",
+                   code) from None
 
 
 def warn_line(message: str) -> None:

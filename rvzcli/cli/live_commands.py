@@ -65,15 +65,17 @@ def run_over_link(
     """Open the UDP link, wait for a peer if listening, then run. An existing run at `out` (with
     `force`) is replaced only once this run has finished: a link that cannot open or a peer that
     never comes leaves it as it was."""
+    from rvzcli.core.interrupts import ending_signals
     from rvzcli.live.transport import LiveTransport
     from rvzcli.live.udp import Direction, UdpPort, parse_link_address
     from rvzcli.studies.runs import default_directory, execute_run, output_directory
 
     address = parse_link_address(link)
     target = out if out is not None else default_directory("", exp.name, f"-{choice}")
-    with output_directory(target, force, "run", warn_line) as run_dir, UdpPort(address) as port:
+    with ending_signals(), output_directory(target, force, "run", warn_line) as run_dir, UdpPort(address) as port:
         external = str(choice) == EXTERNAL
         transport = LiveTransport(exp, port, options, external)
+        transport.on_warning = warn_line
         who = "the external controller" if external else "a ground station"
         transport.wait_for_peer(lambda: err_console.print(escape(
             f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."), soft_wrap=True))
@@ -121,14 +123,22 @@ def serve_command(
         "--mode", "-m", help="lockstep: simulated time advances only once every vehicle's controller has "
         "answered the tick (deterministic); realtime: each tick lasts 1/rate_hz wall-clock seconds divided by "
         "--speed, and late answers are applied at the next tick.")] = PacingChoice.LOCKSTEP,
-    speed: Annotated[float, typer.Option("--speed", help=SPEED_HELP + " Real-time mode only.")] = 1.0,
+    speed: Annotated[float, typer.Option("--speed", help=SPEED_HELP + " In lock-step: the pace of the ticks run "
+                                         "while a controller is lost.")] = 1.0,
     signing_key_file: Annotated[Path | None, typer.Option(
         "--signing-key-file", help="Obey only MAVLink 2 setpoints signed with this key: a file holding 64 hex "
         "digits, or a passphrase (its SHA-256 is the key, as MAVProxy's 'signing setup').",
         show_default=False)] = None,
     answer_timeout: Annotated[float, typer.Option(
-        "--answer-timeout", help="Lock-step: wall-clock seconds to wait for a tick's answers before going on "
-        "without them (counted; the vehicle then holds after \\[link] lost_link_timeout_s).")] = 2.0,
+        "--answer-timeout", help="Lock-step: wall-clock seconds without a tick's answer after which its controller "
+        "counts as lost: the run goes on without it, paced to real time (x --speed), and the vehicle holds after "
+        "\\[link] lost_link_timeout_s.")] = 2.0,
+    retry_interval: Annotated[float, typer.Option(
+        "--retry-interval", help="Lock-step: wall-clock seconds after which a tick's telemetry is sent again "
+        "while its answers are missing (a lost packet costs about this much).")] = 0.01,
+    lost_limit: Annotated[float, typer.Option(
+        "--lost-limit", help="Lock-step: simulated seconds a lost controller may stay silent before the run "
+        "ends (termination: controller lost).")] = 10.0,
     connect_timeout: Annotated[float, typer.Option("--connect-timeout", help=CONNECT_HELP)] = 60.0,
     out: Annotated[Path | None, typer.Option(
         "--out", "-o", help="Run directory. Default: a new telemetry_logs/<experiment>-external[-N].",
@@ -141,12 +151,14 @@ def serve_command(
         from rvzcli.link.signing import load_signing_key
         from rvzcli.live.transport import LiveOptions
 
-        if mode is PacingChoice.LOCKSTEP and speed != 1.0:
-            raise RvzError("--speed applies to --mode realtime only (lock-step runs as fast as the controller)")
+        if mode is PacingChoice.LOCKSTEP and speed == float("inf"):
+            raise RvzError("--speed inf: a lost controller's ticks would run unpaced (lock-step paces them to "
+                           "real time x --speed)")
         key = load_signing_key(signing_key_file) if signing_key_file is not None else None
         options = LiveOptions(Pacing(mode.value), _positive("--speed", speed),
                               _positive("--answer-timeout", answer_timeout),
-                              _positive("--connect-timeout", connect_timeout), key)
+                              _positive("--connect-timeout", connect_timeout), key,
+                              _positive("--retry-interval", retry_interval), _positive("--lost-limit", lost_limit))
         exp = resolve_experiment(experiment, None)
         result, transport, run_dir = run_over_link(exp, EXTERNAL, link, options,
                                                    out, force, quiet)

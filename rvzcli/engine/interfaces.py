@@ -22,4 +22,7 @@ class Transport(Protocol):
 
     def finish(self, run: EngineRun, time_s: float, termination: Termination) -> None: ...
 
+    def abort(self, run: EngineRun, error: BaseException) -> None:
+        """The run stops on `error` (a signal, a crash) after `start`: tell the peers."""
+
 

@@ -35,4 +35,5 @@ GLOBAL_INTS = end(GlobalInts)
 TEXT_CAPACITY = 50  # STATUSTEXT carries 50 bytes
 
 RUNNING, LANDED, COLLISION, DIVERGED = 0, 1, 2, 3
+CONTROLLER_LOST = 4  # set by a lock-step live link (rvzcli.live.lockstep), never by the compiled rules
 ROW_COLUMNS = 21  # timeseries: rvzcli.engine.results.TIMESERIES_COLUMNS

@@ -117,6 +117,25 @@ def simulate(
     w.gi[GlobalInts.termination] = RUNNING  # (a start inside an obstacle is refused by the schema)
     if transport is not None:
         transport.start(run)
+    try:
+        _run_ticks(run, n_ticks, per_call, progress, transport)
+    except BaseException as error:  # a live run stops between two ticks (signals wait for its safe points)
+        if transport is not None:
+            transport.abort(run, error)  # the peers are told
+            run.flush()  # the tlog holds every whole packet up to here
+        raise
+    end_s = float(run.world.g[Globals.end_s])
+    termination = termination_of(run.world)
+    if transport is not None:
+        transport.finish(run, end_s, termination)
+        run.flush()
+    return build_result(run, str(choice), termination, end_s)
+
+
+def _run_ticks(run: EngineRun, n_ticks: int, per_call: int, progress: ProgressCallback | None,
+               transport: Transport | None) -> None:
+    """Every tick to the end of the run, writing the tlog and reporting progress in between."""
+    plugin, exp = run.plugin, run.exp
     stepped = transport is not None or (plugin is not None and not plugin.compiled)
     update = plugin.update if plugin is not None else no_update
     k = 0
@@ -128,12 +147,6 @@ def simulate(
             progress(float(run.world.g[Globals.end_s]), exp.sim.duration_s)
         if run.world.gi[GlobalInts.termination] != RUNNING:
             break
-    end_s = float(run.world.g[Globals.end_s])
-    termination = termination_of(run.world)
-    if transport is not None:
-        transport.finish(run, end_s, termination)
-        run.flush()
-    return build_result(run, str(choice), termination, end_s)
 
 
 def _step_ticks(run: EngineRun, k: int, k_end: int, transport: Transport | None) -> int:
@@ -143,6 +156,8 @@ def _step_ticks(run: EngineRun, k: int, k_end: int, transport: Transport | None)
         run.begin_tick(k)
         if transport is not None:
             transport.exchange(run, k, float(T.tick_time(w, k)))
+            if w.gi[GlobalInts.termination] != RUNNING:  # the link ended the run (lock-step: controller lost)
+                break
         if plugin is not None and plugin.compiled:
             T.controllers_tick(w, k, plugin.update)
         elif plugin is not None:

@@ -25,6 +25,7 @@ class Termination(Enum):
     COLLISION = "collision: a vehicle came within an obstacle's radius of its centre"
     DIVERGED = "diverged: a state became non-finite or left [sim] divergence_distance_m"
     UNREPRESENTABLE = "diverged: a value is not representable on the wire (MAVLink float32 or integer field)"
+    CONTROLLER_LOST = "controller lost: a vehicle's external controller answered no tick for --lost-limit (lock-step)"
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,7 +13,17 @@ from typing import TYPE_CHECKING, overload
 import numpy as np
 
 from rvzcli.config.experiment import Experiment
-from rvzcli.engine.layout import COLLISION, DIVERGED, LANDED, ControllerInts, GlobalInts, Globals, PairFloats, PairInts
+from rvzcli.engine.layout import (
+    COLLISION,
+    CONTROLLER_LOST,
+    DIVERGED,
+    LANDED,
+    ControllerInts,
+    GlobalInts,
+    Globals,
+    PairFloats,
+    PairInts,
+)
 from rvzcli.engine.metrics import RunMetrics, Termination
 from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
@@ -68,8 +78,9 @@ class RunResult:
 def termination_of(w: World) -> Termination:
     if w.gi[GlobalInts.unrepresentable] != 0:
         return Termination.UNREPRESENTABLE
-    return {LANDED: Termination.LANDED, COLLISION: Termination.COLLISION,
-            DIVERGED: Termination.DIVERGED}.get(int(w.gi[GlobalInts.termination]), Termination.TIME_LIMIT)
+    return {LANDED: Termination.LANDED, COLLISION: Termination.COLLISION, DIVERGED: Termination.DIVERGED,
+            CONTROLLER_LOST: Termination.CONTROLLER_LOST}.get(int(w.gi[GlobalInts.termination]),
+                                                              Termination.TIME_LIMIT)
 
 
 def build_result(run: EngineRun, controller: str, termination: Termination, end_s: float) -> RunResult:
@@ -147,6 +158,9 @@ def _collision(run: EngineRun) -> str | None:
 def _detail(run: EngineRun, termination: Termination, end_s: float) -> str | None:
     if termination in (Termination.UNREPRESENTABLE, Termination.DIVERGED):
         return f"at t = {end_s:.3f} s"
+    if termination is Termination.CONTROLLER_LOST:
+        v = run.vehicles[int(run.world.gi[GlobalInts.who])]
+        return f"the {v.name.upper()}'s controller (vehicle system {v.system_id}), at t = {end_s:.3f} s"
     return None
 
 

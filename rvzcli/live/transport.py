@@ -30,20 +30,25 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.config.experiment import Experiment
+from rvzcli.core import interrupts
 from rvzcli.core.errors import RvzError
 from rvzcli.core.signals import VehicleKind
-from rvzcli.engine.layout import GlobalInts
+from rvzcli.engine import tick as T
+from rvzcli.engine.layout import CONTROLLER_LOST, GlobalInts, Globals
 from rvzcli.engine.loop import EngineRun
 from rvzcli.engine.metrics import Termination
 from rvzcli.engine.results import VehicleStats, vehicle_stats
 from rvzcli.engine.world import VEHICLE_COMPONENT
 from rvzcli.link.signing import SignatureCheck
+from rvzcli.live.lockstep import LockStep
+from rvzcli.live.ownership import Owners, describe, source_of
 from rvzcli.live.pacing import Pacing
 from rvzcli.live.services import VehicleServices
 from rvzcli.live.udp import Direction, Framed, Framer, Peer, UdpPort, is_unknown
 from rvzcli.onboard.state import REFUSAL_REASONS, VehicleInts
 
-FIRST_ANSWER_RESEND_S = 1.0  # lock-step, until a controller first answers: resend the tick's telemetry
+GOODBYE_REPEATS = 5  # the end-of-run POWEROFF heartbeat is sent this many times, ...
+GOODBYE_GAP_S = 0.02  # ... this far apart (wall clock): one lost datagram does not leave a peer waiting
 
 
 class LinkError(RvzError):
@@ -54,9 +59,12 @@ class LinkError(RvzError):
 class LiveOptions:
     pacing: Pacing = Pacing.REALTIME
     speed: float = 1.0  # simulated seconds per wall-clock second in real time; math.inf: no pacing
-    answer_timeout_s: float = 2.0  # lock-step: wall-clock wait for a tick's answers before moving on
+    answer_timeout_s: float = 2.0  # lock-step: wall-clock wait for a tick's answers before a controller is lost
     connect_timeout_s: float = 60.0  # udpin: wait for a first peer; lock-step: for a first answer
     signing_key: bytes | None = None  # external controllers: obey only setpoints signed with it
+    retry_interval_s: float = 0.01  # lock-step: resend a tick's telemetry after this long without its answers
+    lost_limit_s: float = 10.0  # lock-step: simulated seconds a lost controller may stay silent (then the run ends)
+    peer_timeout_s: float = 5.0  # udpin: a peer silent this long (wall clock) is no longer sent to
 
     def describe(self) -> str:
         if self.pacing is Pacing.LOCKSTEP:
@@ -150,20 +158,25 @@ class LiveTransport:
         self.intake = TlogIntake()
         self.services: dict[int, VehicleServices] = {}
         self.signature_check: SignatureCheck | None = None
+        self.lockstep: LockStep | None = None
+        self.owners = Owners()
+        self.warnings: list[str] = []  # one line per event worth a warning, as given to on_warning
+        self.on_warning: Callable[[str], None] = lambda _text: None
         self._pending: list[tuple[bytes, Peer]] = []
         self._k = 0
         self._now_s = 0.0
         self._tick_packets: list[bytes] = []  # the vehicles' packets of the current tick (lock-step resends)
-        self._answered: set[int] = set()
-        self._answered_ever: set[int] = set()
-        self._silent: set[int] = set()  # lock-step: an answer timed out; not waited for until it is back
+        self._answered: set[int] = set()  # vehicles that obeyed a setpoint stamped with the current tick
+        self._obeyed_ms: dict[int, int] = {}  # by vehicle: the stamp of the last setpoint it obeyed
         self._wall_start = 0.0
         self._wall_end: float | None = None
+        self._deferring = False
         self.end_s = 0.0
         self.packets_in = 0
         self.malformed = 0
         self.unknown_messages = 0
-        self.unanswered_ticks = 0
+        self.repeated_setpoints = 0
+        self.peers_dropped = 0
         self.peer_systems: set[int] = set()
 
     # ------------------------------------------------------------------------------- set up
@@ -191,6 +204,12 @@ class LiveTransport:
             self.services[vehicle.system_id] = VehicleServices(link, self.tick_s, heartbeat_interval)
         if self.external and self.options.signing_key is not None:
             self.signature_check = SignatureCheck(self.options.signing_key)
+        if self.external and self.options.pacing is Pacing.LOCKSTEP:
+            o = self.options
+            self.lockstep = LockStep(tuple(self.links), self.tick_s, o.retry_interval_s, o.answer_timeout_s,
+                                     o.connect_timeout_s, o.lost_limit_s, o.speed, self.clock)
+        interrupts.defer()  # from here a signal ends the run at the next safe point (exchange)
+        self._deferring = True
         for svc in self.services.values():  # STATUSTEXT carries 50 characters
             self._send_own(svc.statustext_packet(f"rvz: {self.exp.name[:20]} started, {self.options.describe()}"))
         self._wall_start = self.clock()
@@ -215,53 +234,60 @@ class LiveTransport:
     # ------------------------------------------------------------------------------ per tick
 
     def exchange(self, run: EngineRun, k: int, time_s: float) -> None:
+        interrupts.raise_pending()
         self._k, self._now_s = k, time_s
+        self._drop_silent_peers()
         self._tick_packets = [p for p in run.tick_packets() if (p[5] if p[0] == 0xFD else p[3]) in self.services]
         for packet in self._tick_packets:
             self._forward(packet)
         for svc in self.services.values():
             if svc.sys_status_due(time_s, self.port.peers):
                 self._send_own(svc.sys_status_packet(self.packets_in, self.malformed))
+        self._answered = set()
         pending, self._pending = self._pending, []
         self._take_in(pending)
-        if self.options.pacing is Pacing.LOCKSTEP:
-            self._wait_for_answers()
-        else:
+        if self.lockstep is not None:
+            lost = self.lockstep.wait(time_s, self._answered, self._receive, self._resend)
+            if lost is not None:
+                self._end_run(run, lost, time_s)
+        elif self.options.pacing is Pacing.REALTIME:
             self._wait_until(self._wall_start + (time_s + self.tick_s) / self.options.speed)
+
+    def _receive(self, timeout_s: float) -> None:
+        self._take_in(self.port.receive(timeout_s))
+
+    def _resend(self) -> None:
+        """The tick's telemetry again, to every peer (the same packets: not logged twice)."""
+        for peer in self.port.peers:
+            for packet in self._tick_packets:
+                self.port.send(packet, peer)
+
+    def _end_run(self, run: EngineRun, system_id: int, time_s: float) -> None:
+        """Lock-step: the vehicle's controller has answered nothing for --lost-limit; the run ends here."""
+        T.finish(run.world, CONTROLLER_LOST, self.links[system_id].index, -1, time_s)
+        self._warn(f"the {self.links[system_id].kind.name}'s controller answered no tick for "
+                        f"{self.options.lost_limit_s:g} s of simulated time: the run ends at t = {time_s:.2f} s "
+                        "(controller lost)")
+
+    def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+        self.on_warning(text)
 
     def _wait_until(self, deadline: float) -> None:
         while True:
+            interrupts.raise_pending()
             remaining = deadline - self.clock()
-            self._take_in(self.port.receive(remaining))
+            self._take_in(self.port.receive(min(remaining, 0.05)))
             if remaining <= 0:
                 return
 
-    def _waited_for(self) -> set[int]:
-        return set(self.links) - self._silent if self.external else set()
-
-    def _wait_for_answers(self) -> None:
-        self._answered = set()
-        self._take_in(self.port.receive(0.0))
-        waiting = self._waited_for()  # a holding vehicle's controller may still answer
-        first = not waiting <= self._answered_ever
-        now = self.clock()
-        deadline = now + (self.options.connect_timeout_s if first else self.options.answer_timeout_s)
-        resend_at = now + FIRST_ANSWER_RESEND_S
-        while not waiting <= self._answered:
-            now = self.clock()
-            if first and waiting <= self._answered_ever:  # every controller is there: the usual wait from now
-                first = False
-                deadline = min(deadline, now + self.options.answer_timeout_s)
-            if now >= deadline:
-                self.unanswered_ticks += 1
-                self._silent |= waiting - self._answered
-                return
-            if first and now >= resend_at:  # a controller started after this tick's telemetry went out
-                for peer in self.port.peers:
-                    for packet in self._tick_packets:
-                        self.port.send(packet, peer)
-                resend_at = now + FIRST_ANSWER_RESEND_S
-            self._take_in(self.port.receive(min(deadline, resend_at if first else deadline) - now))
+    def _drop_silent_peers(self) -> None:
+        for peer in self.port.drop_silent(self.options.peer_timeout_s):
+            self.peers_dropped += 1
+            freed = self.owners.release(peer)
+            self._warn(f"peer {peer[0]}:{peer[1]} silent for {self.options.peer_timeout_s:g} s: no longer "
+                            "sent to" + (f"; it no longer commands system {', '.join(map(str, freed))}"
+                                         if freed else ""))
 
     # ------------------------------------------------------------------------------- intake
 
@@ -270,12 +296,9 @@ class LiveTransport:
             if not data:
                 self.intake.empty_datagram()
             for piece in self.framer.split(data):
-                if piece.message is None:
+                if piece.message is None or is_unknown(piece.message):  # no CRC the dialect can check
                     self.malformed += 1
-                    self.intake.admit(piece)
-                elif is_unknown(piece.message):
-                    self.packets_in += 1
-                    self.unknown_messages += 1
+                    self.unknown_messages += piece.message is not None
                     self.intake.admit(piece)
                 elif self.intake.admit(piece):
                     self._handle(piece.data, piece.message, peer)
@@ -285,7 +308,7 @@ class LiveTransport:
         self.packets_in += 1
         self.peer_systems.add(message.get_srcSystem())
         if message.get_msgId() == mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
-            self._setpoint(packet, message)
+            self._setpoint(packet, message, peer)
         else:
             self.run.log(packet, self._k)
         for svc in self.services.values():
@@ -294,33 +317,78 @@ class LiveTransport:
                     self.run.log(response, self._k)
                     self.port.send(response, peer)
 
-    def _setpoint(self, packet: bytes, message: mavlink2.MAVLink_message) -> None:
+    def _setpoint(self, packet: bytes, message: mavlink2.MAVLink_message, peer: Peer) -> None:
         """Into the engine, which checks and obeys it; only an obeyed setpoint stamped with this tick
-        answers it (a refused one must not let lock-step move on while the good one is in flight)."""
+        answers it (a refused one must not let lock-step move on while the good one is in flight). A
+        repeat of the answer the vehicle obeyed last (a resent tick answered again, a duplicated
+        datagram) is logged and counted, not handed over again."""
         assert self.run is not None
-        target = message.target_system
-        if target in self.links and self.run.world.allowed[self.links[target].index, message.get_srcSystem()]:
-            self._answered_ever.add(target)  # the controller is there (whether or not the vehicle obeys it)
+        target, stamp = message.target_system, message.time_boot_ms
+        link = self.links.get(target)
+        source = source_of(packet, peer)
+        allowed = link is not None and bool(self.run.world.allowed[link.index, message.get_srcSystem()])
+        if allowed and self.lockstep is not None:
+            self.lockstep.present.add(target)  # the controller is there (whether or not the vehicle obeys it)
         verdict = 0
         if self.signature_check is not None and (reason := self.signature_check(message)) is not None:
             verdict = REFUSAL_REASONS.index(reason) + 1
+        elif allowed and self.owners.competing(target, source):  # refused here, by the link
+            self.run.log(packet, self._k)
+            if self.owners.first_refusal(target, source):
+                self._warn(f"refused setpoints for system {target} from {describe(source)}: the vehicle is "
+                                f"commanded by {describe(self.owners.owner[target])} (competing source)")
+            return
+        elif allowed and self._obeyed_ms.get(target) == stamp:  # from its owner, as just checked
+            self.repeated_setpoints += 1
+            self.run.log(packet, self._k)
+            return
         if self.run.inject(packet, self._k, verdict) >= 0:
-            self._silent.discard(target)
-            if message.time_boot_ms == time_boot_ms(self._now_s):
+            self.owners.obeyed(target, source)
+            self._obeyed_ms[target] = stamp
+            if stamp == time_boot_ms(self._now_s):
                 self._answered.add(target)
 
     # ------------------------------------------------------------------------------- the end
 
     def finish(self, run: EngineRun, time_s: float, termination: Termination) -> None:
         self.end_s, self._wall_end = time_s, self.clock()
-        outcome = termination.value.split(":")[0]
+        self._goodbye(run, f"run ended at t = {time_s:.2f} s: {termination.value.split(':')[0]}")
+
+    def abort(self, run: EngineRun, error: BaseException) -> None:
+        """The run stops on an exception (a signal, a crash): the peers are told, as at a normal end."""
+        self.end_s, self._wall_end = float(run.world.g[Globals.end_s]), self.clock()
+        why = f"interrupted by {error.signal_name}" if isinstance(error, interrupts.Interrupted) else "failed"
+        self._goodbye(run, f"run {why} at t = {self.end_s:.2f} s")
+
+    def _goodbye(self, run: EngineRun, text: str) -> None:
+        """STATUSTEXT, then MAV_STATE_POWEROFF heartbeats GOODBYE_REPEATS times, GOODBYE_GAP_S apart
+        (each logged); what arrives meanwhile is logged, not obeyed."""
+        if self._deferring:
+            interrupts.undefer()
+            self._deferring = False
         for svc in self.services.values():
-            self._send_own(svc.statustext_packet(f"rvz: run ended at t = {time_s:.2f} s: {outcome}"))
-            link = self.links[svc.system_id]
-            gi = run.world.gi
-            self._send_own(link.pack(link.mav.heartbeat_encode(
-                int(run.world.vi[link.index, VehicleInts.mav_type]), int(gi[GlobalInts.vehicle_autopilot]),
-                int(gi[GlobalInts.vehicle_base_mode]), 0, mavlink2.MAV_STATE_POWEROFF)))
+            self._farewell(svc.statustext_packet(f"rvz: {text}"))
+        gi = run.world.gi
+        for i in range(GOODBYE_REPEATS):
+            if i:
+                self._log_only(self.port.receive(GOODBYE_GAP_S))
+            for link in self.links.values():
+                self._farewell(link.pack(link.mav.heartbeat_encode(
+                    int(run.world.vi[link.index, VehicleInts.mav_type]), int(gi[GlobalInts.vehicle_autopilot]),
+                    int(gi[GlobalInts.vehicle_base_mode]), 0, mavlink2.MAV_STATE_POWEROFF)))
+
+    def _farewell(self, packet: bytes) -> None:
+        """Sent as a vehicle's own packet, and to the peers dropped for silence too (they may be paused)."""
+        self._send_own(packet)
+        for peer in self.port.gone:
+            self.port.send(packet, peer)
+
+    def _log_only(self, datagrams: list[tuple[bytes, Peer]]) -> None:
+        assert self.run is not None
+        for data, _peer in datagrams:
+            for piece in self.framer.split(data):
+                if piece.message is not None and not is_unknown(piece.message) and self.intake.admit(piece):
+                    self.run.log(piece.data, self._k)
 
     @property
     def wall_time_s(self) -> float:
@@ -341,17 +409,32 @@ class LiveTransport:
             ("link_packets_out", self.port.datagrams_sent, "", "packets sent to the UDP peers"),
             ("link_packets_in", self.packets_in, "", "whole MAVLink packets received from the UDP peers"),
             ("link_malformed", self.malformed, "", "received bytes that were not a whole packet with a valid CRC "
-             "(each run of them counted once)"),
-            ("link_unknown_messages", self.unknown_messages, "", "received packets of message ids outside "
+             "(each run of them counted once; packets of message ids outside the common dialect too)"),
+            ("link_unknown_messages", self.unknown_messages, "", "of the malformed: packets of message ids outside "
              "the common dialect (their CRC cannot be checked: counted, not logged, not read)"),
+            ("link_repeated_setpoints", self.repeated_setpoints, "", "setpoints repeating the one their vehicle "
+             "obeyed last, from the same source (a resent tick answered again, a duplicated datagram): logged, "
+             "not obeyed again"),
+            ("link_peers_dropped", self.peers_dropped, "",
+             f"peers no longer sent to after {self.options.peer_timeout_s:g} s of silence"),
+
             *((f"link_not_logged_{_slug(reason)}", self.intake.refused[reason], "",
                f"received pieces kept out of run.tlog: {reason}") for reason in INTAKE_REASONS),
             ("setpoints_to_unknown_system", self._unknown_target(), "",
              "SET_POSITION_TARGET_LOCAL_NED addressed to a system id that is not a vehicle"),
         ]
-        if self.options.pacing is Pacing.LOCKSTEP:
-            rows.append(("lockstep_unanswered_ticks", self.unanswered_ticks, "",
-                         "ticks that went on after --answer-timeout without every vehicle's answer"))
+        if self.lockstep is not None:
+            c = self.lockstep.counters
+            rows += [
+                ("lockstep_unanswered_ticks", c.unanswered_ticks, "",
+                 "ticks after which a controller counted as lost (no answer within --answer-timeout)"),
+                ("lockstep_lost_ticks", c.lost_ticks, "", "ticks run, paced to real time x --speed, while a "
+                 "controller was lost"),
+                ("lockstep_resends", c.resends, "", "times a tick's telemetry was sent again for missing answers "
+                 "(every --retry-interval)"),
+                ("lockstep_retried_ticks", c.retried_ticks, "", "ticks that needed at least one resend"),
+                ("link_wall_time_s", self.wall_time_s, "s", "wall-clock time of the run"),
+            ]
         answered = sum(s.commands_accepted for s in self.services.values())
         refused = sum(s.commands_refused for s in self.services.values())
         rows += [("commands_accepted", answered, "", "COMMAND_LONG/INT requests the vehicles carried out"),
@@ -362,6 +445,9 @@ class LiveTransport:
             for reason in REFUSAL_REASONS:
                 rows.append((f"setpoints_refused_{s.name}_{_slug(reason)}", s.refused[reason], "",
                              f"setpoints the {s.name.upper()} refused: {reason}"))
+            rows.append((f"setpoints_refused_{s.name}_competing_source", self.owners.refused[s.system_id], "",
+                         f"setpoints for the {s.name.upper()} the link refused: from another source (address, "
+                         "signature link id) than the one commanding it"))
         if self.external:
             for s in self._stats():
                 rows += [
@@ -388,13 +474,17 @@ class LiveTransport:
         ]
         if self._unknown_target():
             rows.append(("setpoints to unknown systems", str(self._unknown_target()), ""))
-        if self.options.pacing is Pacing.LOCKSTEP:
-            rows.append(("lock-step ticks unanswered", str(self.unanswered_ticks), ""))
+        if self.lockstep is not None:
+            c = self.lockstep.counters
+            rows.append(("lock-step: resends / retried ticks / lost ticks",
+                         f"{c.resends} / {c.retried_ticks} / {c.lost_ticks}", ""))
         for s in self._stats():
             name = s.name.upper()
-            refusals = ", ".join(f"{r} {n}" for r in REFUSAL_REASONS if (n := s.refused[r]))
+            competing = self.owners.refused[s.system_id]
+            refusals = ", ".join([*(f"{r} {n}" for r in REFUSAL_REASONS if (n := s.refused[r])),
+                                  *([f"competing source {competing}"] if competing else [])])
             rows.append((f"setpoints {name}: obeyed / late / refused",
-                         f"{s.accepted} / {s.late} / {sum(s.refused.values())}", ""))
+                         f"{s.accepted} / {s.late} / {sum(s.refused.values()) + competing}", ""))
             if refusals:
                 rows.append((f"  {name} refused", refusals, ""))
         if self.external:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import ipaddress
 import select
 import socket
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from enum import StrEnum
@@ -74,6 +75,8 @@ class UdpPort:
     def __init__(self, address: LinkAddress) -> None:
         self.address = address
         self.peers: list[Peer] = []
+        self.heard: dict[Peer, float] = {}  # udpin: when each peer last sent (time.monotonic)
+        self.gone: list[Peer] = []  # udpin: peers dropped for silence (and not back)
         self.datagrams_sent = 0
         self.datagrams_received = 0
         self.send_errors = 0
@@ -126,10 +129,25 @@ class UdpPort:
                 continue
             self.datagrams_received += 1
             peer = (str(peer[0]), int(peer[1]))
-            if self.address.direction is Direction.IN and peer not in self.peers:
-                self.peers.append(peer)
+            if self.address.direction is Direction.IN:
+                if peer not in self.peers:
+                    self.peers.append(peer)
+                    if peer in self.gone:
+                        self.gone.remove(peer)
+                self.heard[peer] = time.monotonic()
             out.append((data, peer))
         return out
+
+    def drop_silent(self, timeout_s: float) -> list[Peer]:
+        """udpin: stop sending to the peers that have sent nothing for `timeout_s`; they come back with
+        their next datagram. Returns the peers dropped (udpout's one peer is never dropped)."""
+        now = time.monotonic()
+        silent = [p for p in self.peers if now - self.heard.get(p, now) > timeout_s]
+        for p in silent:
+            self.peers.remove(p)
+            del self.heard[p]
+            self.gone.append(p)
+        return silent
 
 
 @dataclass(frozen=True, slots=True)

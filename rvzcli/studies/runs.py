@@ -219,7 +219,10 @@ def execute_run(
             result = simulate(exp, choice, tlog, progress, transport)
         write_results(result, run_dir, transport.metric_rows() if transport is not None else ())
     except BaseException as exc:  # interrupted or crashed: keep the tlog, say why in the marker
-        reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed: {exc!r}"
+        reason = f"failed: {exc!r}"
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C, or SIGTERM / SIGHUP in a live run (core.interrupts)
+            name = getattr(exc, "signal_name", None)
+            reason = f"interrupted by {name}" if name else "interrupted"
         for name in ("metrics.csv", "timeseries.csv"):  # results are whole or absent
             (run_dir / name).unlink(missing_ok=True)
         marker.write_text(f"incomplete: {reason}\n", encoding="utf-8")
