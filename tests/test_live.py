@@ -276,7 +276,7 @@ def test_help_explains_the_link_options(command):
     result = invoke(*command, "--help")
     text = " ".join(result.output.split())
     options = {"serve": ["--controller", "--link", "--mode", "--speed", "--signing-key-file", "--answer-timeout",
-                         "--connect-timeout", "--out", "--force", "--quiet"],
+                         "--retry-interval", "--lost-limit", "--connect-timeout", "--out", "--force", "--quiet"],
                "simulate": ["--link", "--speed", "--connect-timeout"]}[command[0]]
     for option in options:
         assert option in text

@@ -141,7 +141,10 @@ def bad_packets(ms: int, _latest) -> list[bytes]:
     corrupt = bytearray(setpoint(uav_ctrl, UAV, ms, (1.0, 0.0, 0.0)))
     corrupt[-1] ^= 0xFF
     heartbeat = stranger.heartbeat_encode(6, 8, 0, 0, 4).pack(stranger)
+    unknown = bytearray(heartbeat)
+    unknown[7:10] = (60000).to_bytes(3, "little")  # a message id the common dialect lacks: its CRC cannot be checked
     return [
+        bytes(unknown),  # malformed: unknown message id
         b"\x00\x01 not mavlink at all",  # malformed
         bytes(corrupt),  # malformed: bad CRC
         setpoint(uav_ctrl, UAV, ms, (1.0, 0.0, 0.0))[:20],  # malformed: truncated
@@ -172,7 +175,13 @@ def test_bad_packets_are_counted_and_change_nothing(tmp_path):
     # nothing bad reached a plant (a tick is answered only by a setpoint the vehicle obeyed, so the refused
     # ones in the same burst cannot let the run move on early)
     assert dirty_rows == clean_rows
-    assert dirty["link_malformed"] == "4"
+    assert dirty["link_malformed"] == "5"
+    assert dirty["link_unknown_messages"] == "1" and dirty["link_not_logged_unknown_message_id"] == "1"
+    data, i, ids = (tmp_path / "dirty" / "run.tlog").read_bytes(), 0, set()
+    while i < len(data):  # records: 8-byte stamp, then a MAVLink 2 packet (every one whole)
+        ids.add(int.from_bytes(data[i + 15:i + 18], "little"))
+        i += 8 + 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
+    assert i == len(data) and 60000 not in ids and mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED in ids
     assert dirty["setpoints_to_unknown_system"] == "1"
     expected = {"non_finite_value": 1, "unsupported_frame": 1, "unknown_source": 1,
                 "stamped_ahead_of_the_vehicle": 1, "out_of_order": 1}

@@ -236,7 +236,6 @@ class LiveTransport:
     def exchange(self, run: EngineRun, k: int, time_s: float) -> None:
         interrupts.raise_pending()
         self._k, self._now_s = k, time_s
-        self._drop_silent_peers()
         self._tick_packets = [p for p in run.tick_packets() if (p[5] if p[0] == 0xFD else p[3]) in self.services]
         for packet in self._tick_packets:
             self._forward(packet)
@@ -252,6 +251,7 @@ class LiveTransport:
                 self._end_run(run, lost, time_s)
         elif self.options.pacing is Pacing.REALTIME:
             self._wait_until(self._wall_start + (time_s + self.tick_s) / self.options.speed)
+        self._drop_silent_peers()  # after receiving: a run that stalled itself does not mistake its peers for silent
 
     def _receive(self, timeout_s: float) -> None:
         self._take_in(self.port.receive(timeout_s))
