@@ -84,21 +84,21 @@ NO_FAULTS = Faults()
 def fly(scenario: Path, run_dir: Path, to_server: Faults = NO_FAULTS, to_client: Faults = NO_FAULTS,
         options: LiveOptions = OPTIONS, kill_after_s: float | None = None, competitor: bool = False) -> Flight:
     """One lock-step run of the example controller through the proxy. `kill_after_s`: SIGKILL the
-    controller that long after the run's first packet; `competitor`: once the run has begun, a second
-    controller with the same system ids sends its own setpoints (full acceleration east, full speed north)
-    straight to serve, answering every tick."""
+    controller that long after the run's first packet; `competitor`: once the example commands both
+    vehicles, a second controller with the same system ids sends its own setpoints (full acceleration
+    east, full speed north) straight to serve, answering every tick."""
     run = start_run(load_experiment(scenario), run_dir, options)
     with FaultProxy(run.address, to_server, to_client, seed=7, lifetime_s=60.0) as proxy:
         controller = example(scenario, proxy.address)
         try:
             deadline = time.monotonic() + 30.0
             while (kill_after_s is not None or competitor) and time.monotonic() < deadline:
-                if proxy.started is not None:
-                    if competitor:
-                        ScriptedController(run.address, wrong_answers, timeout_s=30.0).start()
-                        competitor = False
-                    if kill_after_s is None or time.monotonic() - proxy.started >= kill_after_s:
-                        break
+                if competitor and len(run.transport.owners.owner) == 2:
+                    ScriptedController(run.address, wrong_answers, timeout_s=30.0).start()
+                    break
+                if kill_after_s is not None and proxy.started is not None \
+                        and time.monotonic() - proxy.started >= kill_after_s:
+                    break
                 time.sleep(0.002)
             if kill_after_s is not None:
                 controller.kill()
@@ -131,33 +131,43 @@ def fault_free(scenario, tmp_path_factory) -> Flight:
     return flight
 
 
+@pytest.mark.parametrize("case", ["1% loss each way"])
+def test_faults_on_the_link_change_nothing_but_the_wall_time(case, scenario, fault_free, tmp_path):
+    flight = fly(scenario, tmp_path / "run", Faults(loss=0.01), Faults(loss=0.01))
+    assert min(flight.proxy.counts(d)["lost"] for d in ("to_server", "to_client")) > 0  # the proxy hurt the link
+    assert_same_flight(flight, fault_free)
+    # a lost packet costs about one --retry-interval, not --answer-timeout
+    assert float(flight.metrics["link_wall_time_s"]) < 2.0 * float(fault_free.metrics["link_wall_time_s"])
+
+
 EVERYTHING = Faults(loss=0.10, burst_start=0.01, burst_length=6, duplicate=0.10, reorder=0.10, hold_s=0.02,
                     corrupt=0.05)
-CASES = {  # scripts/live_faults.py runs each fault on its own (the table in the README)
-    "1% loss each way": (Faults(loss=0.01), Faults(loss=0.01)),
-    "10% loss, bursts, 10% duplication, 10% reordering, 5% corruption each way": (EVERYTHING, EVERYTHING),
-}
 
 
-@pytest.mark.parametrize("case", list(CASES))
-def test_faults_on_the_link_change_nothing_but_the_wall_time(case, scenario, fault_free, tmp_path):
-    to_server, to_client = CASES[case]
-    flight = fly(scenario, tmp_path / "run", to_server, to_client)
-    hit = sum(n for d in ("to_server", "to_client") for k, n in flight.proxy.counts(d).items() if k != "seen")
-    assert hit > 0  # the proxy did hurt the link
+def test_every_fault_at_once_and_a_competing_controller_change_nothing(scenario, fault_free, tmp_path):
+    """10 % loss, bursts of losses, 10 % duplication, 10 % reordering and 5 % corruption in both directions
+    at once, and a second controller with the same system ids from another address (scripts/live_faults.py
+    runs each fault on its own: the README's table)."""
+    flight = fly(scenario, tmp_path / "run", EVERYTHING, EVERYTHING, competitor=True)
+    for kind in ("lost", "burst", "duplicated", "reordered", "corrupted"):
+        assert min(flight.proxy.counts(d)[kind] for d in ("to_server", "to_client")) > 0, kind
+    assert_same_flight(flight, fault_free)
+    assert int(flight.metrics["link_malformed"]) > 0
+    assert int(flight.metrics["link_repeated_setpoints"]) > 0  # resent ticks answered again, duplicates
+    for name in ("uav", "ugv"):
+        assert int(flight.metrics[f"setpoints_refused_{name}_competing_source"]) > 0
+    for system in (UAV, UGV):
+        assert sum(f"for system {system} from" in w and "competing source" in w for w in flight.warnings) == 1
+
+
+def assert_same_flight(flight: Flight, fault_free: Flight) -> None:
     assert flight.rows == fault_free.rows  # every tick: time, positions, headings, commands
     assert plant_metrics(flight.metrics) == plant_metrics(fault_free.metrics)  # landing, efforts, clearances
     assert flight.metrics["setpoints_accepted"] == fault_free.metrics["setpoints_accepted"]
     assert flight.metrics["lockstep_unanswered_ticks"] == "0"
     assert flight.metrics["lost_link_holds_uav"] == flight.metrics["lost_link_holds_ugv"] == "0"
-    assert flight.controller_exit == 0  # told the run ended
     assert int(flight.metrics["lockstep_resends"]) > 0
-    if "corruption" in case:
-        assert int(flight.metrics["link_malformed"]) > 0
-        for kind in ("lost", "burst", "duplicated", "reordered", "corrupted"):
-            assert min(flight.proxy.counts(d)[kind] for d in ("to_server", "to_client")) > 0, kind
-    if case == "1% loss each way":  # a lost packet costs about one --retry-interval, not --answer-timeout
-        assert float(flight.metrics["link_wall_time_s"]) < 2.0 * float(fault_free.metrics["link_wall_time_s"])
+    assert flight.controller_exit == 0  # told the run ended
 
 
 def test_an_outage_holds_the_vehicles_and_the_run_resumes_when_the_controller_is_back(scenario, fault_free,
@@ -196,16 +206,6 @@ def test_a_killed_controller_ends_the_run_as_controller_lost_never_unpaced(scena
     assert float(m["link_wall_time_s"]) >= options.answer_timeout_s + options.lost_limit_s / options.speed
     assert m["lost_link_holds_uav"] == m["lost_link_holds_ugv"] == "1"
     assert any("controller lost" in w for w in flight.warnings)
-
-
-def test_a_competing_controller_is_refused_and_reported(scenario, fault_free, tmp_path):
-    flight = fly(scenario, tmp_path / "run", competitor=True)
-    assert flight.rows == fault_free.rows  # the second controller changed nothing
-    assert plant_metrics(flight.metrics) == plant_metrics(fault_free.metrics)
-    for name in ("uav", "ugv"):
-        assert int(flight.metrics[f"setpoints_refused_{name}_competing_source"]) > 0
-    for system in (UAV, UGV):
-        assert sum(f"for system {system} from" in w and "competing source" in w for w in flight.warnings) == 1
 
 
 def test_with_signing_the_link_id_tells_two_controllers_behind_one_address_apart():

@@ -121,7 +121,9 @@ def simulate(
         _run_ticks(run, n_ticks, per_call, progress, transport)
     except BaseException as error:  # a live run stops between two ticks (signals wait for its safe points)
         if transport is not None:
-            transport.abort(run, error)  # the peers are told
+            abort = getattr(transport, "abort", None)
+            if abort is not None:
+                abort(run, error)  # the peers are told
             run.flush()  # the tlog holds every whole packet up to here
         raise
     end_s = float(run.world.g[Globals.end_s])

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from rvzcli.core import interrupts
 
 FIRST_RETRY_MAX_S = 1.0  # before a controller's first answer the resends back off to this interval
+RECEIVE_MAX_S = 0.1  # the longest single wait: a signal noted meanwhile ends the run within this
 
 
 @dataclass(slots=True)
@@ -81,7 +82,7 @@ class LockStep:
                 next_resend = now + self._retry_s(attempt)
             until = min([paced_end] if not awaited else
                         [next_resend, *(start + self._timeout_s(v) for v in awaited)])
-            receive(max(0.0, until - now))
+            receive(min(RECEIVE_MAX_S, max(0.0, until - now)))
         return self._after_tick(time_s, answered)
 
     def _after_tick(self, time_s: float, answered: set[int]) -> int | None:
