@@ -131,13 +131,24 @@ def fault_free(scenario, tmp_path_factory) -> Flight:
     return flight
 
 
-@pytest.mark.parametrize("case", ["1% loss each way"])
-def test_faults_on_the_link_change_nothing_but_the_wall_time(case, scenario, fault_free, tmp_path):
-    flight = fly(scenario, tmp_path / "run", Faults(loss=0.01), Faults(loss=0.01))
+def test_one_percent_loss_changes_nothing_and_costs_less_than_the_run_again(scenario, fault_free, tmp_path):
+    loss = Faults(loss=0.01)
+    flight = fly(scenario, tmp_path / "run", loss, loss)
     assert min(flight.proxy.counts(d)["lost"] for d in ("to_server", "to_client")) > 0  # the proxy hurt the link
     assert_same_flight(flight, fault_free)
-    # a lost packet costs about one --retry-interval, not --answer-timeout
-    assert float(flight.metrics["link_wall_time_s"]) < 2.0 * float(fault_free.metrics["link_wall_time_s"])
+    # A lost packet costs about one --retry-interval (here some 25 losses, 10 ms each), not --answer-timeout
+    # (3 s): within 2x of the fault-free run's wall time. The fault-free run is about half a second, so
+    # one scheduling stall of this shared machine can break the ratio: if so, both are measured once more,
+    # one right after the other.
+    ratio = wall_s(flight) / wall_s(fault_free)
+    if ratio >= 2.0:
+        again = fly(scenario, tmp_path / "free-again")
+        ratio = wall_s(fly(scenario, tmp_path / "again", loss, loss)) / wall_s(again)
+    assert ratio < 2.0
+
+
+def wall_s(flight: Flight) -> float:
+    return float(flight.metrics["link_wall_time_s"])
 
 
 EVERYTHING = Faults(loss=0.10, burst_start=0.01, burst_length=6, duplicate=0.10, reorder=0.10, hold_s=0.02,

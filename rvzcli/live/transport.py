@@ -7,11 +7,15 @@ Two uses, one transport (plugged into `sim.simulate` as its `Transport`):
   it), and the vehicles answer what ground stations ask (rvzcli.live.services);
 - external controllers (`rvz serve`): no controller in the process; the peers receive the
   vehicles' telemetry and send SET_POSITION_TARGET_LOCAL_NED, which the vehicles check (source,
-  signature, frame, values, time order) and obey. In lock-step the simulated time advances only once
-  each vehicle's controller has answered the tick (deterministic whatever the machine's speed); in
-  real time each tick lasts 1 / rate_hz of wall-clock time divided by `speed`, and an answer that
-  misses its tick is applied at the next one and counted late. A vehicle whose setpoints stop holds
-  after `[link] lost_link_timeout_s` (rvzcli.onboard.failsafe).
+  signature, frame, values, time order) and obey, from one source per vehicle (rvzcli.live.ownership).
+  In lock-step the simulated time advances only once each vehicle's controller has answered the tick,
+  lost packets recovered by resending the tick (rvzcli.live.lockstep: deterministic whatever the
+  machine's speed or the link's losses); in real time each tick lasts 1 / rate_hz of wall-clock time
+  divided by `speed`, and an answer that misses its tick is applied at the next one and counted late.
+  A vehicle whose setpoints stop holds after `[link] lost_link_timeout_s` (rvzcli.onboard.failsafe).
+
+However the run ends (done, a signal: rvzcli.core.interrupts, a failure) the peers are told: a
+STATUSTEXT, then MAV_STATE_POWEROFF heartbeats. Peers silent for `peer_timeout_s` are no longer sent to.
 
 Every packet that crosses the UDP link in either direction goes into the run's tlog, stamped with the
 simulated time it was handled at; of what is received, only whole, CRC-checked packets of known
@@ -266,8 +270,8 @@ class LiveTransport:
         """Lock-step: the vehicle's controller has answered nothing for --lost-limit; the run ends here."""
         T.finish(run.world, CONTROLLER_LOST, self.links[system_id].index, -1, time_s)
         self._warn(f"the {self.links[system_id].kind.name}'s controller answered no tick for "
-                        f"{self.options.lost_limit_s:g} s of simulated time: the run ends at t = {time_s:.2f} s "
-                        "(controller lost)")
+                   f"{self.options.lost_limit_s:g} s of simulated time: the run ends at t = {time_s:.2f} s "
+                   "(controller lost)")
 
     def _warn(self, text: str) -> None:
         self.warnings.append(text)
@@ -286,8 +290,7 @@ class LiveTransport:
             self.peers_dropped += 1
             freed = self.owners.release(peer)
             self._warn(f"peer {peer[0]}:{peer[1]} silent for {self.options.peer_timeout_s:g} s: no longer "
-                            "sent to" + (f"; it no longer commands system {', '.join(map(str, freed))}"
-                                         if freed else ""))
+                       "sent to" + (f"; it no longer commands system {', '.join(map(str, freed))}" if freed else ""))
 
     # ------------------------------------------------------------------------------- intake
 
@@ -336,7 +339,7 @@ class LiveTransport:
             self.run.log(packet, self._k)
             if self.owners.first_refusal(target, source):
                 self._warn(f"refused setpoints for system {target} from {describe(source)}: the vehicle is "
-                                f"commanded by {describe(self.owners.owner[target])} (competing source)")
+                           f"commanded by {describe(self.owners.owner[target])} (competing source)")
             return
         elif allowed and self._obeyed_ms.get(target) == stamp:  # from its owner, as just checked
             self.repeated_setpoints += 1
