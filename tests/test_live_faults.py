@@ -159,7 +159,8 @@ def test_every_fault_at_once_and_a_competing_controller_change_nothing(scenario,
     """10 % loss, bursts of losses, 10 % duplication, 10 % reordering and 5 % corruption in both directions
     at once, and a second controller with the same system ids from another address (scripts/live_faults.py
     runs each fault on its own: the README's table)."""
-    flight = fly(scenario, tmp_path / "run", EVERYTHING, EVERYTHING, competitor=True)
+    quick = dataclasses.replace(OPTIONS, retry_interval_s=0.005)  # about half the ticks need a resend
+    flight = fly(scenario, tmp_path / "run", EVERYTHING, EVERYTHING, quick, competitor=True)
     for kind in ("lost", "burst", "duplicated", "reordered", "corrupted"):
         assert min(flight.proxy.counts(d)[kind] for d in ("to_server", "to_client")) > 0, kind
     assert_same_flight(flight, fault_free)
