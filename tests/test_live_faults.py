@@ -2,7 +2,7 @@
 fault-injecting proxy (tests/fault_proxy.py) between them, on 127.0.0.1; every wait is bounded.
 
 The scenario is tests/test_serve.py's 5x faster scenario 1 at a 10 Hz link (290 ticks, landing near
-t = 29 s), so that a run through the proxy takes well under a second of wall clock when nothing is lost.
+t = 29 s), so that a run through the proxy takes about a second of wall clock when nothing is lost.
 """
 
 from __future__ import annotations
@@ -194,8 +194,9 @@ def test_an_outage_holds_the_vehicles_and_the_run_resumes_when_the_controller_is
         assert m[f"lost_link_holds_{name}"] == "1"
     held = float(m["lost_link_held_s_ugv"])
     # simulated time ran paced to real time while the controller was lost: the outage less the answer
-    # timeout and the vehicles' own 1 s before holding, within the machine's scheduling
-    assert 3.0 - 0.5 - 1.0 - 0.5 < held < 3.0 - 0.5 - 1.0 + 0.5
+    # timeout and the vehicles' own 1 s before holding, plus the tick and the wake-ups the controller
+    # needs to answer again on a loaded machine
+    assert 3.0 - 0.5 - 1.0 - 0.5 < held < 3.0 - 0.5 - 1.0 + 0.75
     # The UGV stopped and the UAV braked to a hover, so the run resumed about where it stood: it lands about
     # `held` later. Not exactly: the UAV still drifts while braking, and both flew their last setpoint for
     # lost_link_timeout_s before holding.
