@@ -53,6 +53,7 @@ class SimSpec:
     step_s: float
     epoch_unix_s: int
     divergence_distance_m: float
+    seed: int | None = None  # None: 0 (left out of the file)
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +87,11 @@ class UavSpec:
     yaw_kd_1_s: float
     lands_on: int  # system id of the UGV it lands on (resolved: the only UGV when the file leaves it out)
     controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
+    max_thrust_to_weight: float | None = None  # actuator limits (rvzcli.onboard.limits); None: none
+    max_tilt_rad: float | None = None  # None: 35 degrees
+    max_body_rate_rad_s: float | None = None
+    motor_time_constant_s: float | None = None  # None: 0, no lag
+    drag_coefficient_kg_s: float | None = None  # None: 0, no drag
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +103,9 @@ class UgvSpec:
     x0_m: float
     rendezvous_point_m: Vec3  # its p_r (resolved: [rendezvous] point_m when the file leaves it out)
     controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
+    max_speed_m_s: float | None = None  # actuator limits (rvzcli.onboard.limits); None: none
+    max_accel_m_s2: float | None = None
+    max_yaw_rate_rad_s: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,6 +138,41 @@ class DescentSpec:
     trigger_distance_m: float
 
 
+@dataclass(frozen=True, slots=True)
+class SensorsSpec:
+    """[sensors]: what LOCAL_POSITION_NED reports is truth + bias + noise (paper frame; rvzcli.onboard.sensors)."""
+
+    position_noise_m: Vec3 = (0.0, 0.0, 0.0)
+    velocity_noise_m_s: Vec3 = (0.0, 0.0, 0.0)
+    position_bias_walk_m_sqrt_s: float = 0.0
+    velocity_bias_walk_m_s_sqrt_s: float = 0.0
+
+    @property
+    def active(self) -> bool:
+        return any(v != 0.0 for v in (*self.position_noise_m, *self.velocity_noise_m_s,
+                                      self.position_bias_walk_m_sqrt_s, self.velocity_bias_walk_m_s_sqrt_s))
+
+
+@dataclass(frozen=True, slots=True)
+class WindSpec:
+    """[wind]: steady wind and Dryden turbulence (rvzcli.models.wind)."""
+
+    velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    turbulence_intensity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    turbulence_scale_length_m: Vec3 = (36.5, 36.5, 5.0)
+    turbulence_airspeed_m_s: float | None = None  # None: the steady wind's speed, at least 1 m/s
+
+    @property
+    def active(self) -> bool:
+        return any(v != 0.0 for v in (*self.velocity_m_s, *self.turbulence_intensity_m_s))
+
+    @property
+    def airspeed_m_s(self) -> float:
+        if self.turbulence_airspeed_m_s is not None:
+            return self.turbulence_airspeed_m_s
+        return max(1.0, math.hypot(*self.velocity_m_s))
+
+
 class ControllerIds(NamedTuple):
     """The MAVLink system ids of one pair's controllers."""
 
@@ -141,7 +185,7 @@ class ControllerIds(NamedTuple):
 SECTION_TYPES: dict[str, type] = {
     "sim": SimSpec, "link": LinkSpec, "uav": UavSpec, "ugv": UgvSpec, "rendezvous": RendezvousSpec,
     "obstacles": Obstacle, "avoidance": AvoidanceParams, "consensus": ConsensusSpec, "joint": JointSpec,
-    "descent": DescentSpec, "home": Geodetic,
+    "descent": DescentSpec, "home": Geodetic, "sensors": SensorsSpec, "wind": WindSpec,
 }
 
 
@@ -161,12 +205,15 @@ class Experiment:
     descent: DescentSpec
     home: Geodetic  # where the paper frame's origin is on the Earth (GLOBAL_POSITION_INT)
     source: str = field(default="<memory>", compare=False)
+    sensors: SensorsSpec = SensorsSpec()  # [sensors]: left out, exact reports
+    wind: WindSpec = WindSpec()  # [wind]: left out, still air
 
     def __init__(self, name: str, description: str, sim: SimSpec, link: LinkSpec, uavs: Sequence[UavSpec],
                  ugvs: Sequence[UgvSpec], rendezvous: RendezvousSpec, obstacles: Sequence[Obstacle],
                  avoidance: AvoidanceParams, consensus: ConsensusSpec, joint: JointSpec, descent: DescentSpec,
                  home: Geodetic, source: str = "<memory>", *, uav: UavSpec | None = None,
-                 ugv: UgvSpec | None = None) -> None:
+                 ugv: UgvSpec | None = None, sensors: SensorsSpec = SensorsSpec(),
+                 wind: WindSpec = WindSpec()) -> None:
         """`uav=`/`ugv=` replace the only vehicle, so single-pair code's
         `dataclasses.replace(exp, uav=...)` keeps working (an error when there are several)."""
         if uav is not None:
@@ -327,8 +374,11 @@ def _read_section(data: Mapping[str, Any], name: str, source: str) -> list[tuple
 
 
 def _read_single(data: Mapping[str, Any], name: str, source: str) -> Any:
-    """A one-table section as its dataclass."""
-    [(_, values)] = _read_section(data, name, source)
+    """A one-table section as its dataclass (an optional one left out: its defaults)."""
+    tables = _read_section(data, name, source)
+    if not tables:
+        return SECTION_TYPES[name]()
+    [(_, values)] = tables
     return SECTION_TYPES[name](**values)
 
 
@@ -350,7 +400,10 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
     obstacles = [Obstacle(**values) for _, values in _read_section(data, "obstacles", source)]
     _check_obstacles(obstacles, uavs, ugvs, source)
     singles = {name: _read_single(data, name, source) for name in ("avoidance", "consensus", "joint", "descent",
-                                                                    "home")}
+                                                                    "home", "sensors", "wind")}
+    if singles["wind"].active and not any(u.drag_coefficient_kg_s for _, u in uavs):
+        raise _error(source, "wind", None, "the wind acts on a UAV through its drag: set [uav] "
+                     "drag_coefficient_kg_s > 0")
     exp = Experiment(names["name"], names["description"], sim, link, [u for _, u in uavs], [g for _, g in ugvs],
                      rendezvous, obstacles, source=source, **singles)
     _check_system_ids(exp, [label for label, _ in uavs], [label for label, _ in ugvs])
@@ -507,6 +560,8 @@ def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> N
         table, rest = entries[int(rest[0]) - 1], rest[1:]
     elif section in SECTIONS and isinstance(data.get(section), dict):
         table = data[section]
+    elif section in SECTIONS and section not in data and not schema_section(section).required:
+        table = data[section] = {}  # an optional section the file leaves out ([sensors], [wind])
     else:
         raise error(f"the experiment has no section [{section}] (sections: {', '.join(SECTIONS)})")
     if not isinstance(table, dict):
@@ -564,7 +619,10 @@ def to_toml(exp: Experiment) -> str:
     doc = tomlkit.document()
     doc.add(tomlkit.comment(f"Resolved experiment as run by rvz (from {exp.source})."))
     for declared in (*(s for s in SCHEMA if s.name != "obstacles"), schema_section("obstacles")):
-        tables = [_table_of(exp, declared, spec) for spec in _section_specs(exp, declared.name)]
+        specs = _section_specs(exp, declared.name)
+        if not declared.required and not declared.array and specs == (SECTION_TYPES[declared.name](),):
+            continue  # an optional section at its defaults is left out, as the file may leave it out
+        tables = [_table_of(exp, declared, spec) for spec in specs]
         if declared.array and not (declared.table_allowed and len(tables) == 1):
             entries = tomlkit.aot()
             for table in tables:

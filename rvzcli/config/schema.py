@@ -259,6 +259,8 @@ SCHEMA: tuple[Section, ...] = (
         Key("epoch_unix_s", Integer(0, 2**40), "s", "Unix time of t = 0: the tlog's time stamps start here"),
         Key("divergence_distance_m", NUMBER, "m", "a vehicle this far from the origin has diverged; the run stops",
             check=POSITIVE),
+        Key("seed", Integer(0, 2**62), "", "seed of every random draw of the run (sensor noise and bias, "
+            "turbulence): the same file and seed give the same tlog", default=Derived("0")),
     ), doc="Simulated time and the integrator."),
     Section("link", (
         Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "
@@ -300,6 +302,17 @@ SCHEMA: tuple[Section, ...] = (
             default=Derived("the only UGV")),
         Key("controller_id", SYSTEM_ID, "", "system id of this UAV's consensus controller",
             default=Derived("[link] uav_controller_id + 3 (p - 1), p = this pair")),
+        Key("max_thrust_to_weight", NUMBER, "", "actuator limit: the total thrust U1 is at most this times m g",
+            check=Rule("> 1 (the UAV must be able to hover)", lambda v: v > 1), default=Derived("no limit")),
+        Key("max_tilt_rad", NUMBER, "rad", "actuator limit: the desired tilt sqrt(theta_d^2 + phi_d^2) is capped "
+            "here (and with it the realised tilt)", check=between(0.0, math.pi / 2, strict=True),
+            default=Derived("0.6109 (35 degrees, rvz's cap before it was a key)")),
+        Key("max_body_rate_rad_s", NUMBER, "rad/s", "actuator limit: the attitude loop's desired roll, pitch and yaw "
+            "rates are capped here", check=POSITIVE, default=Derived("no limit")),
+        Key("motor_time_constant_s", NUMBER, "s", "the motors' first-order lag: the thrust follows U1 with this time "
+            "constant", check=NON_NEGATIVE, default=Derived("0 (no lag)")),
+        Key("drag_coefficient_kg_s", NUMBER, "kg/s", "linear (rotor) drag: the force -c (v - w) on the UAV, v its "
+            "velocity, w the wind ([wind])", check=NON_NEGATIVE, default=Derived("0 (no drag)")),
     ), array=True, table_allowed=True,
        doc="The quadrotor(s). One UAV: a [uav] table; several: [[uav]] entries, one per pair, in pair order."),
     Section("ugv", (
@@ -313,6 +326,12 @@ SCHEMA: tuple[Section, ...] = (
             paper="p_r, eq. (14), (16)", default=Derived("[rendezvous] point_m")),
         Key("controller_id", SYSTEM_ID, "", "system id of this UGV's consensus controller",
             default=Derived("[link] ugv_controller_id + 3 (p - 1), p = this pair")),
+        Key("max_speed_m_s", NUMBER, "m/s", "actuator limit: the tracked point's velocity v_g is at most this fast",
+            check=POSITIVE, default=Derived("no limit")),
+        Key("max_accel_m_s2", NUMBER, "m/s^2", "actuator limit: v_g changes by at most this times [sim] step_s per "
+            "step", check=POSITIVE, default=Derived("no limit")),
+        Key("max_yaw_rate_rad_s", NUMBER, "rad/s", "actuator limit: eq. (9)'s yaw rate is clipped here",
+            check=POSITIVE, default=Derived("no limit")),
     ), array=True, table_allowed=True,
        doc="The skid-steered ground vehicle(s). One UGV: a [ugv] table; several: [[ugv]] entries."),
     Section("rendezvous", (
@@ -361,6 +380,29 @@ SCHEMA: tuple[Section, ...] = (
         Key("trigger_distance_m", NUMBER, "m", "the descent starts (and latches) when the horizontal UAV-UGV "
             "distance first drops below this", check=POSITIVE),
     ), doc="The UAV's descent onto the UGV."),
+    Section("sensors", (
+        Key("position_noise_m", VEC3, "m", "standard deviation of the white noise on the position each vehicle "
+            "reports (x, y, z, paper frame), drawn every tick", check=NON_NEGATIVE, default=(0.0, 0.0, 0.0)),
+        Key("velocity_noise_m_s", VEC3, "m/s", "standard deviation of the white noise on the reported velocity "
+            "(x, y, z)", check=NON_NEGATIVE, default=(0.0, 0.0, 0.0)),
+        Key("position_bias_walk_m_sqrt_s", NUMBER, "m/sqrt(s)", "the reported position's bias is a random walk: "
+            "its standard deviation grows as this times sqrt(t), on each axis", check=NON_NEGATIVE, default=0.0),
+        Key("velocity_bias_walk_m_s_sqrt_s", NUMBER, "m/s/sqrt(s)", "the same for the reported velocity's bias",
+            check=NON_NEGATIVE, default=0.0),
+    ), required=False, doc="What LOCAL_POSITION_NED (and GLOBAL_POSITION_INT) report: truth + bias + noise, "
+       "every vehicle its own random stream from [sim] seed. Left out: exact reports."),
+    Section("wind", (
+        Key("velocity_m_s", VEC3, "m/s", "the steady wind: the air's velocity (x, y, z, paper frame)",
+            default=(0.0, 0.0, 0.0)),
+        Key("turbulence_intensity_m_s", VEC3, "m/s", "Dryden turbulence (MIL-F-8785C): the gusts' standard "
+            "deviations sigma_u, sigma_v, sigma_w (along the steady wind, across it, vertical)", check=NON_NEGATIVE,
+            default=(0.0, 0.0, 0.0)),
+        Key("turbulence_scale_length_m", VEC3, "m", "Dryden scale lengths L_u, L_v, L_w (the defaults: "
+            "MIL-F-8785C's low-altitude model at 5 m, L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2, h in ft)",
+            check=POSITIVE, default=(36.5, 36.5, 5.0)),
+        Key("turbulence_airspeed_m_s", NUMBER, "m/s", "V of the Dryden filters (Taylor's frozen turbulence: time "
+            "constants L / V)", check=POSITIVE, default=Derived("the steady wind's speed, at least 1 m/s")),
+    ), required=False, doc="Wind on the UAV, through [uav] drag_coefficient_kg_s. Left out: still air."),
     Section("home", (
         Key("latitude_deg", NUMBER, "deg", "WGS-84 latitude of the paper frame's origin",
             check=between(-90.0, 90.0, strict=True)),

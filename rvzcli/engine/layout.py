@@ -6,6 +6,8 @@ and the tests read the same memory by the same names.
 from __future__ import annotations
 
 from rvzcli.core.layout import end, layout
+from rvzcli.models.dryden import FILTER_SIZE, GUST_STATES
+from rvzcli.onboard.state import SENSORS_SIZE
 
 MAX_SLOTS = 4  # vehicles one controller role may hear or command
 
@@ -21,6 +23,10 @@ Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
     "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
     "largest_radius_m",  # of the obstacles (which of them can be near a vehicle)
+    "wind_x_m_s", "wind_y_m_s", "wind_z_m_s", "gust_cos", "gust_sin",  # [wind]: steady, the gusts' u axis
+    *(f"gust_filter_{i}" for i in range(3 * FILTER_SIZE)),  # rvzcli.models.wind Filter rows, u, v, w
+    *(f"gust_state_{i}" for i in range(3 * GUST_STATES)),  # the filters' states
+    *(f"sensors_{i}" for i in range(SENSORS_SIZE)),  # rvzcli.onboard.sensors.Sensors
 ])
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
@@ -30,9 +36,11 @@ GlobalInts = layout("GlobalInts", [
     "vehicle_component", "controller_component", "controller_mav_type", "vehicle_autopilot",
     "controller_autopilot", "vehicle_base_mode", "state_active", "mavlink_version", "frame", "severity",
     "text_length",
+    "has_wind", "wind_key", "has_sensors",  # [wind], its random stream (rvzcli.core.rng); [sensors]
 ])
 GLOBAL_INTS = end(GlobalInts)
 TEXT_CAPACITY = 50  # STATUSTEXT carries 50 bytes
 
 RUNNING, LANDED, COLLISION, DIVERGED = 0, 1, 2, 3
-ROW_COLUMNS = 21  # timeseries: rvzcli.engine.results.TIMESERIES_COLUMNS
+ROW_COLUMNS = 21 + 14  # timeseries: rvzcli.engine.results.TIMESERIES_COLUMNS, then SENSOR_COLUMNS, WIND_COLUMNS
+GUST_FILTER, GUST_STATE, SENSORS = Globals.gust_filter_0, Globals.gust_state_0, Globals.sensors_0

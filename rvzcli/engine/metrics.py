@@ -57,6 +57,7 @@ class RunMetrics:
     detail: str | None = None  # where the termination happened, when the message alone does not say
     pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
     clearance_to_any: bool = False  # min_clearance_* hold one value, to the nearest obstacle (several pairs)
+    limits: tuple[tuple[str, float, str], ...] = ()  # with actuator limits: (metric, time active [s], what)
 
     def rows(self) -> list[Metric]:
         """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
@@ -101,13 +102,17 @@ class RunMetrics:
                                "least |p_a - p_o| - r over the run and every obstacle"))
             rows.append(Metric("min_clearance_ugv_m", self.min_clearance_ugv_m[0], "m",
                                "least |p_g - p_o| - r over the run and every obstacle (UGV at z = 0)"))
-            return rows
+            return rows + self.limit_rows()
         for i, c in enumerate(self.min_clearance_uav_m):
             rows.append(Metric(f"min_clearance_uav_obstacle{i + 1}_m", c, "m",
                                f"least |p_a - p_o{i + 1}| - r over the run"))
         for i, c in enumerate(self.min_clearance_ugv_m):
             rows.append(Metric(f"min_clearance_ugv_obstacle{i + 1}_m", c, "m",
                                f"least |p_g - p_o{i + 1}| - r over the run (UGV at z = 0)"))
-        return rows
+        return rows + self.limit_rows()
+
+    def limit_rows(self) -> list[Metric]:
+        """With actuator limits: the time each was active (plant steps whose start had it active)."""
+        return [Metric(name, value, "s", f"time {text}") for name, value, text in self.limits]
 
 

@@ -13,7 +13,17 @@ from typing import TYPE_CHECKING, overload
 import numpy as np
 
 from rvzcli.config.experiment import Experiment
-from rvzcli.engine.layout import COLLISION, DIVERGED, LANDED, ControllerInts, GlobalInts, Globals, PairFloats, PairInts
+from rvzcli.engine.layout import (
+    COLLISION,
+    DIVERGED,
+    LANDED,
+    ROW_COLUMNS,
+    ControllerInts,
+    GlobalInts,
+    Globals,
+    PairFloats,
+    PairInts,
+)
 from rvzcli.engine.metrics import RunMetrics, Termination
 from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
@@ -32,6 +42,21 @@ TIMESERIES_COLUMNS = (
 each controller's own term (u) and the virtual force (oa) it added; UGV [m/s], UAV [m/s^2]. With
 several pairs timeseries.csv is long: the same columns with `pair` (1, 2, ...) after time_s."""
 FLEET_TIMESERIES_COLUMNS = ("time_s", "pair", *TIMESERIES_COLUMNS[1:])
+SENSOR_COLUMNS = (
+    "reported_uav_x_m", "reported_uav_y_m", "reported_uav_z_m",
+    "reported_uav_vx_m_s", "reported_uav_vy_m_s", "reported_uav_vz_m_s",
+    "reported_ugv_x_m", "reported_ugv_y_m", "uav_vx_m_s", "uav_vy_m_s", "uav_vz_m_s",
+)
+"""With [sensors]: what LOCAL_POSITION_NED reported (paper frame) beside the true UAV velocity (the true
+positions are the columns before)."""
+WIND_COLUMNS = ("air_x_m_s", "air_y_m_s", "air_z_m_s")
+"""With [wind]: the air's velocity at the UAV (steady wind plus gusts), paper frame."""
+UAV_LIMIT_METRICS = (("thrust", "the total thrust U1 was at max_thrust_to_weight m g"),
+                     ("tilt", "the desired tilt was capped at max_tilt_rad"),
+                     ("body_rate", "a desired body rate was capped at max_body_rate_rad_s"))
+UGV_LIMIT_METRICS = (("speed", "the commanded velocity was cut to max_speed_m_s"),
+                     ("accel", "the velocity's change was cut to max_accel_m_s2"),
+                     ("yaw_rate", "the yaw rate was clipped to max_yaw_rate_rad_s"))
 
 
 @dataclass(slots=True)
@@ -59,10 +84,11 @@ class RunResult:
     setpoints_rejected: int
     vehicles: list[VehicleStats] = field(default_factory=list)
     pairs: int = 1
+    extra_columns: tuple[str, ...] = ()  # SENSOR_COLUMNS and/or WIND_COLUMNS
 
     @property
     def columns(self) -> tuple[str, ...]:
-        return TIMESERIES_COLUMNS if self.pairs == 1 else FLEET_TIMESERIES_COLUMNS
+        return (TIMESERIES_COLUMNS if self.pairs == 1 else FLEET_TIMESERIES_COLUMNS) + self.extra_columns
 
 
 def termination_of(w: World) -> Termination:
@@ -84,13 +110,35 @@ def build_result(run: EngineRun, controller: str, termination: Termination, end_
                              collision=_collision(run), pairs=tuple(pairs))
     metrics.detail = _detail(run, termination, end_s)
     stats = vehicle_stats(run)
+    extra = extra_columns(run.exp)
     return RunResult(
-        run.exp, controller, metrics, ArrayRows(_rows(run, len(pairs))), int(w.gi[GlobalInts.packets]),
-        sum(s.accepted for s in stats), sum(sum(s.refused.values()) for s in stats), stats, len(pairs))
+        run.exp, controller, metrics, ArrayRows(_rows(run, len(pairs), extra)), int(w.gi[GlobalInts.packets]),
+        sum(s.accepted for s in stats), sum(sum(s.refused.values()) for s in stats), stats, len(pairs), extra)
 
 
-def _rows(run: EngineRun, pairs: int) -> np.ndarray:
-    rows = np.concatenate(run.rows) if run.rows else np.zeros((0, len(TIMESERIES_COLUMNS)))
+def extra_columns(exp: Experiment) -> tuple[str, ...]:
+    """The timeseries' columns beyond TIMESERIES_COLUMNS: only with [sensors] / [wind] (so a run without
+    them writes the file it always wrote)."""
+    return (SENSOR_COLUMNS if exp.sensors.active else ()) + (WIND_COLUMNS if exp.wind.active else ())
+
+
+def has_limits(exp: Experiment) -> bool:
+    """Whether a vehicle has an actuator limit or a motor lag (metrics.csv then holds the limits' times)."""
+    uav_keys = ("max_thrust_to_weight", "max_tilt_rad", "max_body_rate_rad_s", "motor_time_constant_s")
+    ugv_keys = ("max_speed_m_s", "max_accel_m_s2", "max_yaw_rate_rad_s")
+    return any(getattr(u, k) is not None for u in exp.uavs for k in uav_keys) or \
+        any(getattr(g, k) is not None for g in exp.ugvs for k in ugv_keys)
+
+
+def _rows(run: EngineRun, pairs: int, extra: tuple[str, ...]) -> np.ndarray:
+    n = len(TIMESERIES_COLUMNS)
+    rows = np.concatenate(run.rows) if run.rows else np.zeros((0, ROW_COLUMNS))
+    keep = list(range(n))
+    if SENSOR_COLUMNS[0] in extra:
+        keep += list(range(n, n + len(SENSOR_COLUMNS)))
+    if WIND_COLUMNS[0] in extra:
+        keep += list(range(n + len(SENSOR_COLUMNS), ROW_COLUMNS))
+    rows = rows[:, keep]
     if pairs == 1:
         return rows
     numbered = np.insert(rows, 1, 0.0, axis=1)
@@ -122,7 +170,16 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
         min_clearance_uav_m=tuple(float(c) for c in w.minc[a, :n_obs]),
         min_clearance_ugv_m=tuple(float(c) for c in w.minc[g, :n_obs]),
         collision=_collision(run), clearance_to_any=w.pi.shape[0] > 1,
+        limits=_limit_times(ua, ug) if has_limits(run.exp) else (),
     )
+
+
+def _limit_times(ua: np.ndarray, ug: np.ndarray) -> tuple[tuple[str, float, str], ...]:
+    """(metric, seconds, what) of the time each limit of the pair's UAV and UGV was active."""
+    times = [(f"limited_uav_{name}_s", float(ua[VehicleFloats.limited_0_s + i]), text)
+             for i, (name, text) in enumerate(UAV_LIMIT_METRICS)]
+    return (*times, *((f"limited_ugv_{name}_s", float(ug[VehicleFloats.limited_0_s + i]), text)
+                      for i, (name, text) in enumerate(UGV_LIMIT_METRICS)))
 
 
 def _descent_start(w: World, p: int) -> float | None:

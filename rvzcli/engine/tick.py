@@ -30,8 +30,11 @@ from rvzcli.core.numerics import hypot2, norm3, round_half_even
 from rvzcli.engine.layout import (
     COLLISION,
     DIVERGED,
+    GUST_FILTER,
+    GUST_STATE,
     LANDED,
     RUNNING,
+    SENSORS,
     ControllerInts,
     GlobalInts,
     Globals,
@@ -41,8 +44,10 @@ from rvzcli.engine.layout import (
 from rvzcli.engine.messages import Att, Gpi, Hb, Lpn, Spt, Text
 from rvzcli.engine.world import sample_world
 from rvzcli.link import wire
-from rvzcli.onboard import failsafe, setpoint_checks, uav_autopilot, ugv_autopilot
-from rvzcli.onboard.state import KIND_UAV, REFUSED_FIRST, VehicleFloats, VehicleInts
+from rvzcli.models import wind
+from rvzcli.models.dryden import FILTER_SIZE, GUST_STATES
+from rvzcli.onboard import failsafe, sensors, setpoint_checks, uav_autopilot, ugv_autopilot
+from rvzcli.onboard.state import KIND_UAV, REFUSED_FIRST, SENSORS_SIZE, VehicleFloats, VehicleInts
 
 DEG_E7, MM, CM_S, CDEG = 1e7, 1000.0, 100.0, 100.0
 SP = VehicleFloats.setpoint_x
@@ -120,6 +125,9 @@ def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type
         px, py, pz, vx, vy, vz, roll, pitch, yaw = uav_autopilot.report(vf)
     else:
         px, py, pz, vx, vy, vz, roll, pitch, yaw = ugv_autopilot.report(vf)
+    if w.gi[GlobalInts.has_sensors] != 0:  # [sensors]: what it reports is its estimate, truth + bias + noise
+        px, py, pz, vx, vy, vz = sensors.measure(vf, vi, w.g[SENSORS:SENSORS + SENSORS_SIZE], ms, px, py, pz,
+                                                 vx, vy, vz)
     seqs = w.vi[v]
     if beat:
         heartbeat(w, vi[VehicleInts.mav_type], w.gi[GlobalInts.vehicle_autopilot], w.gi[GlobalInts.vehicle_base_mode])
@@ -363,6 +371,20 @@ def record_rows(w, t: float) -> None:  # type: ignore[no-untyped-def]
         au0, au1, au2, ao0, ao1, ao2 = command_parts(ua, w.vi[a])
         row[11], row[12], row[13], row[14] = gu0, gu1, go0, go1
         row[15], row[16], row[17], row[18], row[19], row[20] = au0, au1, au2, ao0, ao1, ao2
+        record_physical(row, ua, ug, w.vp[a])
+
+
+@njit(cache=True, _nrt=False)
+def record_physical(row: np.ndarray, ua: np.ndarray, ug: np.ndarray, pa: np.ndarray) -> None:
+    """The timeseries' extra columns (rvzcli.engine.results.SENSOR_COLUMNS, WIND_COLUMNS): what the
+    vehicles reported beside their true velocities, and the air at the UAV."""
+    r = VehicleFloats.reported_x
+    for i in range(6):
+        row[21 + i] = ua[r + i]
+    row[27], row[28], row[29], row[30], row[31] = ug[r], ug[r + 1], ua[1], ua[3], ua[5]
+    row[32] = pa[uav_autopilot.Params.wind_x_m_s]
+    row[33] = pa[uav_autopilot.Params.wind_y_m_s]
+    row[34] = pa[uav_autopilot.Params.wind_z_m_s]
 
 
 @njit(cache=True, _nrt=False)
@@ -386,9 +408,12 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
     for v in range(n):
         live[v] = w.pi[vi[v, VehicleInts.pair], PairInts.landed] == 0
         terms[v, 0], terms[v, 1], terms[v, 2], terms[v, 3] = effort_terms(vf[v], vi[v])
-    for j in range(w.gi[GlobalInts.substeps]):
+    substeps = w.gi[GlobalInts.substeps]
+    for j in range(substeps):
         t = k * tick + (j + 1) * dt
         g[Globals.end_s] = t
+        if w.gi[GlobalInts.has_wind] != 0:
+            blow(w, k * substeps + j)
         for v in range(n):
             if live[v]:
                 step_vehicle(vf[v], vp[v], vi[v, VehicleInts.kind], dt, terms[v])
@@ -402,17 +427,38 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, _nrt=False)
+def blow(w, step: int) -> None:  # type: ignore[no-untyped-def]
+    """[wind]: the gusts' filters advance one plant step (draw step + 1 of the wind's stream) and every
+    UAV's air is the steady wind plus the gusts (one field: the UAVs are close together)."""
+    g = w.g
+    state, rows = g[GUST_STATE:GUST_STATE + 3 * GUST_STATES], g[GUST_FILTER:GUST_FILTER + 3 * FILTER_SIZE]
+    wind.gust_step(state, rows, w.gi[GlobalInts.wind_key], step + 1)
+    ax, ay, az = wind.air_velocity(g[Globals.wind_x_m_s], g[Globals.wind_y_m_s], g[Globals.wind_z_m_s], state,
+                                   rows, g[Globals.gust_cos], g[Globals.gust_sin])
+    vp, vi = w.vp, w.vi
+    for v in range(vi.shape[0]):
+        if vi[v, VehicleInts.kind] == KIND_UAV:
+            vp[v, uav_autopilot.Params.wind_x_m_s] = ax
+            vp[v, uav_autopilot.Params.wind_y_m_s] = ay
+            vp[v, uav_autopilot.Params.wind_z_m_s] = az
+
+
+@njit(cache=True, _nrt=False)
 def step_vehicle(vf: np.ndarray, vp: np.ndarray, kind: int, dt: float, terms: np.ndarray) -> None:
     """One plant step of a vehicle (its row of w.vf, of w.vp) with the setpoint it holds; its effort
-    (eq. 24) and path length."""
+    (eq. 24), path length and the time its actuator limits were active."""
     x0, y0, z0 = vf[0], vf[2], vf[4]
     if kind == KIND_UAV:
-        uav_autopilot.step(vf, dt, vf[SP:SP + 3], vp)
+        flags = uav_autopilot.step(vf, dt, vf[SP:SP + 3], vp)
         vf[VehicleFloats.distance_m] += norm3(vf[0] - x0, vf[2] - y0, vf[4] - z0)  # math.dist
     else:
         x0, y0 = vf[0], vf[1]
-        ugv_autopilot.step(vf, dt, vf[SP:SP + 3], vp)
+        flags = ugv_autopilot.step(vf, dt, vf[SP:SP + 3], vp)
         vf[VehicleFloats.distance_m] += hypot2(vf[0] - x0, vf[1] - y0)
+    if flags != 0:
+        for b in range(3):
+            if flags & (1 << b):
+                vf[VehicleFloats.limited_0_s + b] += dt
     f0, f1, t0, t1 = terms[0], terms[1], terms[2], terms[3]
     vf[VehicleFloats.effort_controller] += (f0 * f0 + f1 * f1) * dt
     vf[VehicleFloats.effort_total] += (t0 * t0 + t1 * t1) * dt

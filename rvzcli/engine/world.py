@@ -17,6 +17,7 @@ from rvzcli.control.descent import Memory
 from rvzcli.core import frames
 from rvzcli.core.world import Clearance
 from rvzcli.engine import messages as msg
+from rvzcli.engine import physical
 from rvzcli.engine.layout import (
     CONTROLLER_INTS,
     GLOBAL_INTS,
@@ -109,6 +110,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         pf[p, PairFloats.landing_time_s] = math.nan
     obstacles = np.ascontiguousarray(obstacle_rows(exp.obstacles))
     g_, gi, plane, text = _globals(exp)
+    physical.apply(exp, vp, vi, g_, gi, [u for u, _ in pairs] + [g for _, g in pairs])
     g_[Globals.largest_radius_m] = max((o.radius_m for o in exp.obstacles), default=0.0)
     gi[GlobalInts.write_tlog] = int(write_tlog)
     n_ctrl = ci.shape[0]

@@ -20,6 +20,9 @@ VehicleFloats = layout("VehicleFloats", [
     "effort_controller", "effort_total", "distance_m",  # eq. (24) readings and path length
     "landing_time_s",  # UAV: when it landed on its UGV (NaN: not yet)
     "heard_s", "hold_start_s", "held_s", "first_hold_s",  # lost-link failsafe bookkeeping
+    "limited_0_s", "limited_1_s", "limited_2_s",  # time each actuator limit was active (rvzcli.onboard.limits)
+    "reported_x", "reported_y", "reported_z", "reported_vx", "reported_vy", "reported_vz",  # LOCAL_POSITION_NED's
+    "bias_x", "bias_y", "bias_z", "bias_vx", "bias_vy", "bias_vz",  # the sensors' drifting bias (paper frame)
 ], start=STATE_COLUMNS)
 VEHICLE_FLOATS = end(VehicleFloats)
 
@@ -31,7 +34,16 @@ VehicleInts = layout("VehicleInts", [
     "commanded",  # 1 once an in-process controller commanded it
     "external",  # 1: no in-process controller: its setpoints come from beyond the process
     "has_setpoint", "holding", "holds",
+    "sensor_key",  # the key of its sensors' random stream (rvzcli.core.rng), from [sim] seed
 ])
 VEHICLE_INTS = end(VehicleInts)
 REFUSED_FIRST = VehicleInts.refused_0
 
+
+Sensors = layout("SensorParams", [
+    "position_noise_x_m", "position_noise_y_m", "position_noise_z_m",
+    "velocity_noise_x_m_s", "velocity_noise_y_m_s", "velocity_noise_z_m_s",
+    "position_walk_m_sqrt_s", "velocity_walk_m_s_sqrt_s", "tick_s",
+])
+"""[sensors] as the engine holds it (rvzcli.onboard.sensors): noise per axis, the bias walks, the tick."""
+SENSORS_SIZE = end(Sensors)
