@@ -14,11 +14,11 @@ each integrating to sigma^2 over omega in [0, inf). They are the outputs of the 
 
 driven by white noise of unit one-sided PSD in omega (autocorrelation pi delta(tau)). rvz samples
 them exactly at the plant step: each filter is a two-state linear system x' = A x + B n, y = C x;
-its exact discretisation x_{k+1} = Phi x_k + G z_k (Phi = e^{A dt}, G G^T = the noise covariance gathered over one step, Van Loan's method; z_k two
-standard normal draws of rvzcli.core.rng) reproduces the continuous process at the sample times,
-so the sampled gusts have the Dryden autocorrelation and, below the Nyquist frequency, its spectrum
-(tests/test_wind.py checks the PSD of a long record made by `rvzcli.models.wind.gust_record`, which
-calls the engine's `gust_step`).
+its exact discretisation x_{k+1} = Phi x_k + G z_k (Phi = e^{A dt}, G G^T = the noise covariance
+gathered over one step, Van Loan's method; z_k two standard normal draws of rvzcli.core.rng)
+reproduces the continuous process at the sample times, so the sampled gusts have the Dryden
+autocorrelation and, below the Nyquist frequency, its spectrum (tests/test_wind.py checks the PSD
+of a long record made by `rvzcli.models.wind.gust_record`, which calls the engine's `gust_step`).
 
 u is along the steady wind's horizontal direction (east when there is none), v across it (90 degrees
 counter-clockwise), w vertical (up). The UAV feels it through linear drag (rvzcli.onboard.uav_autopilot):
