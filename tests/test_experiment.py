@@ -137,7 +137,7 @@ def refused(data: dict, **match: str) -> str:
 
 def with_value(data: dict, section: str, key: str, value: object, entry: int | None = None) -> dict:
     out = copy.deepcopy(data)
-    table = out[section] if entry is None else out[section][entry]
+    table = out.setdefault(section, {}) if entry is None else out[section][entry]  # ([sensors], [wind]: optional)
     if value is DELETE:
         del table[key]
     else:
@@ -192,6 +192,9 @@ def test_the_schema_and_the_dataclasses_have_the_same_keys():
 
 def test_scenario1_sets_every_key_without_a_default():
     for name, _, entry in SINGLE_TABLES:
+        if not section(name).required and name not in BASE:
+            assert not any(k.required for k in section(name).keys), name  # an optional section: all defaults
+            continue
         table = BASE[name] if entry is None else BASE[name][entry]
         required = {k.name for k in section(name).keys if k.required}
         assert required <= set(table), name
