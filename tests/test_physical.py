@@ -218,3 +218,59 @@ def test_wind_needs_drag_and_bad_values_are_one_line(tmp_path):
     result = CliRunner().invoke(app, ["simulate", str(bad), "--out", str(tmp_path / "r")])
     assert result.exit_code == 2
     assert result.output.strip().endswith("[uav] max_tilt_rad: must be strictly between 0 and 1.5708, got 2")
+
+
+@pytest.mark.parametrize("controller", ["consensus", "joint"])
+def test_a_steady_wind_leaves_the_offset_the_linear_loop_predicts(controller: str):
+    """No integral action: the drag force c w is a constant input disturbance, so the UAV settles
+    where its own gain on e = p_a - p_g balances it: e = (c / m) w / K3 (eq. 17), or / K_jc[1][0]
+    (eq. 13); 0.1 m/s of wind keeps it 0.77 m (0.43 m) off its UGV, so it never lands."""
+    from rvzcli.control.gains import lqr_gain
+
+    exp = S1.replace({"wind.velocity_m_s": [0.1, 0.0, 0.0], "uav.drag_coefficient_kg_s": 0.2,
+                      "sim.duration_s": 600.0})
+    result = simulate(exp, controller)
+    assert result.metrics.termination.name == "TIME_LIMIT"
+    gain = exp.consensus.k3 if controller == "consensus" else lqr_gain(exp.joint.lqr_q, exp.joint.lqr_r)[1][0]
+    e_x, e_y = columns(result, "e_x_m", "e_y_m")[-1]
+    assert e_x == pytest.approx(0.2 / 0.65 * 0.1 / gain, rel=1e-3)
+    assert abs(e_y) < 1e-4
+
+
+def test_robustness_runs_both_controllers_on_every_draw_and_resumes(tmp_path):
+    from rvzcli.studies.sweep import read_table
+
+    out = tmp_path / "rob"
+    runner = CliRunner()
+    args = ["robustness", str(EXPERIMENTS / "scenario1.toml"), "--runs", "3", "--seed", "4", "-j", "1", "-q",
+            "--sample", "sensors.position_noise_m=uniform(0,0.02)", "--sample", "ugv.max_speed_m_s=choice(0.1,0.2)",
+            "--sample", "sim.duration_s=30", "--out", str(out)]
+    result = runner.invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    rows = read_table(out / "sweep.csv")
+    assert [r["controller"] for r in rows] == ["joint", "consensus"] * 3
+    assert rows[0]["sensors.position_noise_m"] == rows[1]["sensors.position_noise_m"]  # paired draws
+    noise = [float(r["sensors.position_noise_m"].strip("[]").split(",")[0]) for r in rows]
+    assert all(0 <= v <= 0.02 for v in noise) and len(set(noise)) == 3
+    assert {r["ugv.max_speed_m_s"] for r in rows} <= {"0.1", "0.2"} and "limited_ugv_speed_s" in rows[0]
+    summary = (out / "robustness.csv").read_text().splitlines()
+    assert summary[0].startswith("controller,runs,landed,success_rate,landing_time_s_p5")
+    assert [line.split(",")[:3] for line in summary[1:]] == [["joint", "3", "0"], ["consensus", "3", "0"]]
+    assert (out / "robustness.png").stat().st_size > 10_000
+    again = runner.invoke(app, ["robustness", "--resume", str(out), "-q"], catch_exceptions=False)
+    assert again.exit_code == 0 and read_table(out / "sweep.csv") == rows
+    bad = runner.invoke(app, [*args[:-2], "--sample", "consensus.k1=normal(0)", "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and bad.output.startswith("error: --sample consensus.k1=normal(0): normal() takes")
+
+
+@pytest.mark.parametrize("scenario", [1, 2])
+def test_with_a_real_quadrotor_and_rover_both_controllers_still_land(scenario: int):
+    """experiments/scenarioN-iris-jackal.toml: the paper's scenario with the limits of a 3DR Iris and a
+    Clearpath Jackal. The paper's gains ask for far less than these vehicles give, so both still land,
+    within 1 % of the unlimited run's time (README: "An imperfect world")."""
+    limited = load_experiment(EXPERIMENTS / f"scenario{scenario}-iris-jackal.toml")
+    free = load_experiment(EXPERIMENTS / f"scenario{scenario}.toml")
+    for controller in ("joint", "consensus"):
+        a, b = simulate(limited, controller).metrics, simulate(free, controller).metrics
+        assert a.termination.name == "LANDED" and a.collision is None
+        assert a.landing_time_s == pytest.approx(b.landing_time_s, rel=0.01)

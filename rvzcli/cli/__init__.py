@@ -11,6 +11,7 @@ from rvzcli.cli import (
     design_commands,
     keys_commands,
     live_commands,
+    robustness_commands,
     run_commands,
     sweep_commands,
     telemetry_commands,
@@ -29,6 +30,7 @@ live_commands.register(app)
 telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
+robustness_commands.register(app)
 bench_commands.register(app)
 keys_commands.register(app)
 

@@ -573,6 +573,9 @@ def _set_dotted(data: dict[str, Any], dotted: str, value: Any, source: str) -> N
         raise error("after the key only a vector component x, y or z may follow")
     key, index = rest[0], VECTOR_COMPONENTS.index(rest[1])
     current = table.get(key)
+    declared = schema_section(section).key(key) if section in SECTIONS else None
+    if current is None and declared is not None and isinstance(declared.default, tuple):
+        current = list(declared.default)  # a vector the file leaves at its default ([wind] velocity_m_s)
     if not isinstance(current, list) or index >= len(current):
         raise error(f"{key} is not a vector with a {rest[1]} component")
     table[key] = [*current[:index], value, *current[index + 1:]]

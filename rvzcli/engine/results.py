@@ -57,6 +57,9 @@ UAV_LIMIT_METRICS = (("thrust", "the total thrust U1 was at max_thrust_to_weight
 UGV_LIMIT_METRICS = (("speed", "the commanded velocity was cut to max_speed_m_s"),
                      ("accel", "the velocity's change was cut to max_accel_m_s2"),
                      ("yaw_rate", "the yaw rate was clipped to max_yaw_rate_rad_s"))
+LIMIT_METRIC_NAMES = tuple(f"limited_{who}_{name}_s" for who, table in (("uav", UAV_LIMIT_METRICS),
+                                                                       ("ugv", UGV_LIMIT_METRICS)) for name, _ in table)
+"""metrics.csv's rows of the time each actuator limit was active (only with limits: `has_limits`)."""
 
 
 @dataclass(slots=True)
@@ -176,10 +179,10 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
 
 def _limit_times(ua: np.ndarray, ug: np.ndarray) -> tuple[tuple[str, float, str], ...]:
     """(metric, seconds, what) of the time each limit of the pair's UAV and UGV was active."""
-    times = [(f"limited_uav_{name}_s", float(ua[VehicleFloats.limited_0_s + i]), text)
-             for i, (name, text) in enumerate(UAV_LIMIT_METRICS)]
-    return (*times, *((f"limited_ugv_{name}_s", float(ug[VehicleFloats.limited_0_s + i]), text)
-                      for i, (name, text) in enumerate(UGV_LIMIT_METRICS)))
+    values = [float(ua[VehicleFloats.limited_0_s + i]) for i in range(3)]
+    values += [float(ug[VehicleFloats.limited_0_s + i]) for i in range(3)]
+    texts = [text for _, text in (*UAV_LIMIT_METRICS, *UGV_LIMIT_METRICS)]
+    return tuple(zip(LIMIT_METRIC_NAMES, values, texts, strict=True))
 
 
 def _descent_start(w: World, p: int) -> float | None:

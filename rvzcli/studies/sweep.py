@@ -49,6 +49,7 @@ from rvzcli.control.choice import ControllerChoice
 from rvzcli.core.csvfiles import append_csv_row, read_csv, read_csv_text, write_csv
 from rvzcli.core.errors import RvzError
 from rvzcli.engine.metrics import RunMetrics, Termination
+from rvzcli.engine.results import LIMIT_METRIC_NAMES, has_limits
 from rvzcli.studies.runs import INCOMPLETE, _fmt, claim_directory, execute_run, is_marked, make_inner_directory
 
 if TYPE_CHECKING:
@@ -218,8 +219,8 @@ class SweepPlan:
     def parameter_keys(self) -> list[str]:
         return _union(spec.overrides for spec in self.runs)
 
-    def header(self, n_obstacles: int) -> list[str]:
-        return ["run", "controller", *self.tag_keys, *self.parameter_keys, *metric_names(n_obstacles)]
+    def header(self, n_obstacles: int, limits: bool = False) -> list[str]:
+        return ["run", "controller", *self.tag_keys, *self.parameter_keys, *metric_names(n_obstacles, limits)]
 
     def row_prefix(self, spec: RunSpec) -> list[str]:
         return [str(spec.run), spec.controller.value,
@@ -256,11 +257,12 @@ def _union(mappings: Iterable[Mapping[str, Any]]) -> list[str]:
     return list(keys)
 
 
-def metric_names(n_obstacles: int) -> list[str]:
-    """The names `RunMetrics.rows()` gives a run with this many obstacles."""
+def metric_names(n_obstacles: int, limits: bool = False) -> list[str]:
+    """The names `RunMetrics.rows()` gives a run with this many obstacles (and actuator limits)."""
     clearances = (math.nan,) * n_obstacles
     probe = RunMetrics(Termination.TIME_LIMIT, 0.0, None, None, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                       0.0, clearances, clearances)
+                       0.0, clearances, clearances,
+                       limits=tuple((name, 0.0, "") for name in LIMIT_METRIC_NAMES) if limits else ())
     return [m.name for m in probe.rows()]
 
 
@@ -293,6 +295,8 @@ def validate_plan(plan: SweepPlan) -> dict[int, Experiment]:
     counts = {len(e.obstacles) for e in experiments.values()}
     if len(counts) > 1:
         raise SweepError("the runs of a sweep must all have the same number of obstacles")
+    if len({has_limits(e) for e in experiments.values()}) > 1:
+        raise SweepError("the runs of a sweep must all have actuator limits or none (their metrics differ)")
     return experiments
 
 
@@ -516,9 +520,10 @@ class Sweep:
 
     def __init__(self, directory: Path, plan: SweepPlan, experiments: Mapping[int, Experiment]) -> None:
         self.directory, self.plan, self.experiments = directory, plan, experiments
-        n_obstacles = len(next(iter(experiments.values())).obstacles)
-        self.table = SweepTable(directory / TABLE_FILE, plan.header(n_obstacles))
-        self.n_metrics = len(metric_names(n_obstacles))
+        first = next(iter(experiments.values()))
+        n_obstacles, limits = len(first.obstacles), has_limits(first)
+        self.table = SweepTable(directory / TABLE_FILE, plan.header(n_obstacles, limits))
+        self.n_metrics = len(metric_names(n_obstacles, limits))
 
     @staticmethod
     def start(plan: SweepPlan, directory: Path, force: bool = False, claimed: bool = False) -> Sweep:
