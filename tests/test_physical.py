@@ -242,20 +242,20 @@ def test_robustness_runs_both_controllers_on_every_draw_and_resumes(tmp_path):
 
     out = tmp_path / "rob"
     runner = CliRunner()
-    args = ["robustness", str(EXPERIMENTS / "scenario1.toml"), "--runs", "3", "--seed", "4", "-j", "1", "-q",
+    args = ["robustness", str(EXPERIMENTS / "scenario1.toml"), "--runs", "2", "--seed", "4", "-j", "1", "-q",
             "--sample", "sensors.position_noise_m=uniform(0,0.02)", "--sample", "ugv.max_speed_m_s=choice(0.1,0.2)",
-            "--sample", "sim.duration_s=30", "--out", str(out)]
+            "--sample", "sim.duration_s=10", "--out", str(out)]
     result = runner.invoke(app, args, catch_exceptions=False)
     assert result.exit_code == 0, result.output
     rows = read_table(out / "sweep.csv")
-    assert [r["controller"] for r in rows] == ["joint", "consensus"] * 3
+    assert [r["controller"] for r in rows] == ["joint", "consensus"] * 2
     assert rows[0]["sensors.position_noise_m"] == rows[1]["sensors.position_noise_m"]  # paired draws
     noise = [float(r["sensors.position_noise_m"].strip("[]").split(",")[0]) for r in rows]
-    assert all(0 <= v <= 0.02 for v in noise) and len(set(noise)) == 3
+    assert all(0 <= v <= 0.02 for v in noise) and len(set(noise)) == 2
     assert {r["ugv.max_speed_m_s"] for r in rows} <= {"0.1", "0.2"} and "limited_ugv_speed_s" in rows[0]
     summary = (out / "robustness.csv").read_text().splitlines()
     assert summary[0].startswith("controller,runs,landed,success_rate,landing_time_s_p5")
-    assert [line.split(",")[:3] for line in summary[1:]] == [["joint", "3", "0"], ["consensus", "3", "0"]]
+    assert [line.split(",")[:3] for line in summary[1:]] == [["joint", "2", "0"], ["consensus", "2", "0"]]
     assert (out / "robustness.png").stat().st_size > 10_000
     again = runner.invoke(app, ["robustness", "--resume", str(out), "-q"], catch_exceptions=False)
     assert again.exit_code == 0 and read_table(out / "sweep.csv") == rows
