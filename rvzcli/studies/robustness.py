@@ -256,17 +256,67 @@ def _number(value: Any) -> float:
         return math.nan
 
 
+def _parameter_panel(ax: Any, key: str, by_controller: Mapping[str, list[Mapping[str, Any]]],
+                     times: Sequence[float]) -> None:
+    """Landing time against one drawn key (crosses along the top: did not land); when none landed,
+    the final separation instead (how far from landing each run stayed)."""
+    from rvzcli.studies.tradeoff import COLOURS
+
+    top = max(times) * 1.05 if times else 1.0
+    for name, mine in by_controller.items():
+        ok = [r for r in mine if r["termination"] == "landed"]
+        bad = [r for r in mine if r["termination"] != "landed"]
+        colour, label = COLOURS.get(name, "grey"), f"{name}: landed {len(ok)}/{len(mine)}"
+        if not times:
+            ax.scatter([_number(r[key]) for r in bad], [float(r["final_separation_m"]) for r in bad], marker="x",
+                       s=18, color=colour, alpha=0.7, label=label)
+            continue
+        ax.scatter([_number(r[key]) for r in ok], [float(r["landing_time_s"]) for r in ok], s=10, alpha=0.6,
+                   color=colour, linewidths=0, label=label)
+        ax.scatter([_number(r[key]) for r in bad], [top] * len(bad), marker="x", s=18, color=colour, alpha=0.7)
+    ax.set_xlabel(key)
+    if times:
+        ax.set_ylabel("landing time [s]; x: did not land")
+    else:
+        ax.set_yscale("log")
+        ax.set_ylabel("final UAV-UGV separation [m] (none landed)")
+    ax.legend(fontsize=7, loc="best")
+
+
+def _distributions(axes: Sequence[Any], by_controller: Mapping[str, list[Mapping[str, Any]]]) -> None:
+    """Each controller's fraction of runs landed by time t, and the final separations of all runs."""
+    from rvzcli.studies.tradeoff import COLOURS
+
+    landed_any = False
+    for name, mine in by_controller.items():
+        landed = sorted(float(r["landing_time_s"]) for r in mine if r["termination"] == "landed")
+        if landed:
+            landed_any = True
+            axes[0].step(landed, np.arange(1, len(landed) + 1) / len(mine), where="post", color=COLOURS.get(name),
+                         label=f"{name} ({len(landed)}/{len(mine)} landed)")
+        gaps = sorted(max(float(r["final_separation_m"]), 1e-6) for r in mine
+                      if math.isfinite(float(r["final_separation_m"])))
+        if gaps:
+            axes[1].step(gaps, np.arange(1, len(gaps) + 1) / len(mine), where="post", color=COLOURS.get(name),
+                         label=name)
+    axes[0].set(xlabel="landing time [s]", ylabel="fraction of runs landed by then", ylim=(0, 1.02))
+    if landed_any:
+        axes[0].legend(fontsize=8)
+    axes[1].axvline(0.01, color="grey", linestyle=":", linewidth=1)
+    axes[1].set_xscale("log")
+    axes[1].set(xlabel="final horizontal UAV-UGV separation [m] (dotted: 1 cm)", ylabel="fraction of runs",
+                ylim=(0, 1.02))
+    axes[1].legend(fontsize=8)
+
+
 def plot(rows: Sequence[Mapping[str, Any]], parameters: Sequence[str], path: Path, title: str) -> None:
-    """One panel per drawn parameter (those with more than one value): landing time against it (landed
-    runs as dots, the others as crosses along the top), both controllers; then each controller's
-    landing-time distribution, and the distribution of the final UAV-UGV separation over all runs
-    (how far from landing the failures stayed)."""
+    """One panel per drawn parameter (those with more than one value), both controllers; then each
+    controller's landing-time distribution and the distribution of the final UAV-UGV separation over
+    all runs (how far from landing the failures stayed)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from rvzcli.studies.tradeoff import COLOURS
 
     shown = [p for p in parameters if p != "sim.seed" and len({str(r[p]) for r in rows}) > 1]
     n = len(shown) + 2
@@ -274,51 +324,10 @@ def plot(rows: Sequence[Mapping[str, Any]], parameters: Sequence[str], path: Pat
     fig, axes = plt.subplots(math.ceil(n / cols), cols, figsize=(4.6 * cols, 3.6 * math.ceil(n / cols)), dpi=110,
                              squeeze=False)
     times = [float(r["landing_time_s"]) for r in rows if r["termination"] == "landed"]
-    top = max(times) * 1.05 if times else 1.0
     by_controller = {c.value: [r for r in rows if r["controller"] == c.value] for c in CONTROLLERS}
     for ax, key in zip(axes.flat, shown, strict=False):
-        for name, mine in by_controller.items():
-            ok = [r for r in mine if r["termination"] == "landed"]
-            bad = [r for r in mine if r["termination"] != "landed"]
-            colour = COLOURS.get(name, "grey")
-            label = f"{name}: landed {len(ok)}/{len(mine)}"
-            if not times:  # none landed: how far from landing each stayed
-                ax.scatter([_number(r[key]) for r in bad], [float(r["final_separation_m"]) for r in bad], marker="x",
-                           s=18, color=colour, alpha=0.7, label=label)
-                continue
-            ax.scatter([_number(r[key]) for r in ok], [float(r["landing_time_s"]) for r in ok], s=10, alpha=0.6,
-                       color=colour, linewidths=0, label=label)
-            ax.scatter([_number(r[key]) for r in bad], [top] * len(bad), marker="x", s=18, color=colour, alpha=0.7)
-        ax.set_xlabel(key)
-        if times:
-            ax.set_ylabel("landing time [s]; x: did not land")
-        else:
-            ax.set_yscale("log")
-            ax.set_ylabel("final UAV-UGV separation [m] (none landed)")
-        ax.legend(fontsize=7, loc="best")
-    ax = axes.flat[len(shown)]
-    for name, mine in by_controller.items():
-        landed = sorted(float(r["landing_time_s"]) for r in mine if r["termination"] == "landed")
-        if landed:
-            ax.step(landed, np.arange(1, len(landed) + 1) / len(mine), where="post", color=COLOURS.get(name),
-                    label=f"{name} ({len(landed)}/{len(mine)} landed)")
-    ax.set_xlabel("landing time [s]")
-    ax.set_ylabel("fraction of runs landed by then")
-    ax.set_ylim(0, 1.02)
-    if times:
-        ax.legend(fontsize=8)
-    ax = axes.flat[len(shown) + 1]
-    for name, mine in by_controller.items():
-        gaps = sorted(max(float(r["final_separation_m"]), 1e-6) for r in mine
-                      if math.isfinite(float(r["final_separation_m"])))
-        if gaps:
-            ax.step(gaps, np.arange(1, len(gaps) + 1) / len(mine), where="post", color=COLOURS.get(name), label=name)
-    ax.axvline(0.01, color="grey", linestyle=":", linewidth=1)
-    ax.set_xscale("log")
-    ax.set_xlabel("final horizontal UAV-UGV separation [m] (dotted: 1 cm)")
-    ax.set_ylabel("fraction of runs")
-    ax.set_ylim(0, 1.02)
-    ax.legend(fontsize=8)
+        _parameter_panel(ax, key, by_controller, times)
+    _distributions(list(axes.flat)[len(shown):len(shown) + 2], by_controller)
     for extra in list(axes.flat)[n:]:
         extra.set_visible(False)
     fig.suptitle(title, fontsize=10)
