@@ -137,9 +137,8 @@ def refused(data: dict, **match: str) -> str:
 
 def with_value(data: dict, section: str, key: str, value: object, entry: int | None = None) -> dict:
     out = copy.deepcopy(data)
-    if section not in out:  # an optional section scenario1.toml leaves out: its least table
-        out[section] = dict(OPTIONAL_TABLES[section])
-    table = out[section] if entry is None else out[section][entry]
+    # optional sections ([sensors], [wind]; [field] with its least table)
+    table = out.setdefault(section, dict(OPTIONAL_TABLES.get(section, {}))) if entry is None else out[section][entry]
     if value is DELETE:
         del table[key]
     else:
@@ -195,7 +194,10 @@ def test_the_schema_and_the_dataclasses_have_the_same_keys():
 
 def test_scenario1_sets_every_key_without_a_default():
     for name, _, entry in SINGLE_TABLES:
-        if name in OPTIONAL_TABLES:  # a section scenario1.toml does without
+        if name in OPTIONAL_TABLES:  # a section scenario1.toml does without, with a required key
+            continue
+        if not section(name).required and name not in BASE:
+            assert not any(k.required for k in section(name).keys), name  # an optional section: all defaults
             continue
         table = BASE[name] if entry is None else BASE[name][entry]
         required = {k.name for k in section(name).keys if k.required}

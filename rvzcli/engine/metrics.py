@@ -26,6 +26,7 @@ class Termination(Enum):
     DIVERGED = "diverged: a state became non-finite or left [sim] divergence_distance_m"
     UNREPRESENTABLE = "diverged: a value is not representable on the wire (MAVLink float32 or integer field)"
     STUCK = "stuck: a vehicle stayed nearly still away from its goal for [sim] stuck_after_s"
+    CONTROLLER_LOST = "controller lost: a vehicle's external controller answered no tick for --lost-limit (lock-step)"
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,6 +60,7 @@ class RunMetrics:
     pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
     clearance_to_any: bool = False  # min_clearance_* hold one value, to the nearest obstacle (several pairs)
     safety_filter: tuple[int, int, int, int] | None = None  # link ticks: UGV changed, infeasible; UAV the same
+    limits: tuple[tuple[str, float, str], ...] = ()  # with actuator limits: (metric, time active [s], what)
 
     def rows(self) -> list[Metric]:
         """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
@@ -109,13 +111,17 @@ class RunMetrics:
                                "least |p_a - p_o| - r over the run and every obstacle"))
             rows.append(Metric("min_clearance_ugv_m", self.min_clearance_ugv_m[0], "m",
                                "least |p_g - p_o| - r over the run and every obstacle (UGV at z = 0)"))
-            return rows
+            return rows + self.limit_rows()
         for i, c in enumerate(self.min_clearance_uav_m):
             rows.append(Metric(f"min_clearance_uav_obstacle{i + 1}_m", c, "m",
                                f"least |p_a - p_o{i + 1}| - r over the run"))
         for i, c in enumerate(self.min_clearance_ugv_m):
             rows.append(Metric(f"min_clearance_ugv_obstacle{i + 1}_m", c, "m",
                                f"least |p_g - p_o{i + 1}| - r over the run (UGV at z = 0)"))
-        return rows
+        return rows + self.limit_rows()
+
+    def limit_rows(self) -> list[Metric]:
+        """With actuator limits: the time each was active (plant steps whose start had it active)."""
+        return [Metric(name, value, "s", f"time {text}") for name, value, text in self.limits]
 
 
