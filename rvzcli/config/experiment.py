@@ -26,7 +26,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import tomlkit
 
-from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, ControllerPlacement, Derived, Section
+from rvzcli.config.schema import SCHEMA, SECTIONS, Autopilot, BadValue, ControllerPlacement, Derived, Section
 from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
@@ -86,6 +86,7 @@ class UavSpec:
     yaw_kd_1_s: float
     lands_on: int  # system id of the UGV it lands on (resolved: the only UGV when the file leaves it out)
     controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
+    autopilot: Autopilot | None = None  # whose flight modes (rvzcli.onboard.flight_modes); None: generic
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +98,7 @@ class UgvSpec:
     x0_m: float
     rendezvous_point_m: Vec3  # its p_r (resolved: [rendezvous] point_m when the file leaves it out)
     controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
+    autopilot: Autopilot | None = None  # whose flight modes (rvzcli.onboard.flight_modes); None: generic
 
 
 @dataclass(frozen=True, slots=True)

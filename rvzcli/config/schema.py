@@ -148,6 +148,19 @@ class ControllerPlacement(StrEnum):
     ONBOARD = "onboard"
 
 
+class Autopilot(StrEnum):
+    """Whose arming and flight modes a vehicle imitates ([uav] / [ugv] autopilot; rvzcli.onboard.flight_modes)."""
+
+    GENERIC = "generic"
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+_AUTOPILOT = ('whose arming and flight modes the vehicle has: "generic" follows every setpoint it accepts, '
+              'armed from the start; "px4" follows them only armed in OFFBOARD, "ardupilot" only armed in '
+              "GUIDED, starting in hold (README: 'Autopilots: PX4 and ArduPilot')")
+
+
 @dataclass(frozen=True, slots=True)
 class Choice(Kind):
     """One of an Enum's values, given as its string; parsed into the Enum member."""
@@ -300,6 +313,7 @@ SCHEMA: tuple[Section, ...] = (
             default=Derived("the only UGV")),
         Key("controller_id", SYSTEM_ID, "", "system id of this UAV's consensus controller",
             default=Derived("[link] uav_controller_id + 3 (p - 1), p = this pair")),
+        Key("autopilot", Choice(Autopilot), "", _AUTOPILOT, default=Derived("generic")),
     ), array=True, table_allowed=True,
        doc="The quadrotor(s). One UAV: a [uav] table; several: [[uav]] entries, one per pair, in pair order."),
     Section("ugv", (
@@ -313,6 +327,7 @@ SCHEMA: tuple[Section, ...] = (
             paper="p_r, eq. (14), (16)", default=Derived("[rendezvous] point_m")),
         Key("controller_id", SYSTEM_ID, "", "system id of this UGV's consensus controller",
             default=Derived("[link] ugv_controller_id + 3 (p - 1), p = this pair")),
+        Key("autopilot", Choice(Autopilot), "", _AUTOPILOT, default=Derived("generic")),
     ), array=True, table_allowed=True,
        doc="The skid-steered ground vehicle(s). One UGV: a [ugv] table; several: [[ugv]] entries."),
     Section("rendezvous", (

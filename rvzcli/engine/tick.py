@@ -41,7 +41,7 @@ from rvzcli.engine.layout import (
 from rvzcli.engine.messages import Att, Gpi, Hb, Lpn, Spt, Text
 from rvzcli.engine.world import sample_world
 from rvzcli.link import wire
-from rvzcli.onboard import failsafe, setpoint_checks, uav_autopilot, ugv_autopilot
+from rvzcli.onboard import failsafe, flight_modes, setpoint_checks, uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import KIND_UAV, REFUSED_FIRST, VehicleFloats, VehicleInts
 
 DEG_E7, MM, CM_S, CDEG = 1e7, 1000.0, 100.0, 100.0
@@ -100,10 +100,10 @@ def time_boot_ms(t: float) -> int:
 
 
 @njit(cache=True, _nrt=False)
-def heartbeat(w, mav_type: int, autopilot: int, base_mode: int) -> None:  # type: ignore[no-untyped-def]
-    v, gi = w.values, w.gi
-    v[Hb.type], v[Hb.autopilot], v[Hb.base_mode], v[Hb.custom_mode] = mav_type, autopilot, base_mode, 0.0
-    v[Hb.system_status], v[Hb.mavlink_version] = gi[GlobalInts.state_active], gi[GlobalInts.mavlink_version]
+def heartbeat(w, mav_type: int, autopilot: int, base_mode: int, custom_mode: int, status: int) -> None:  # type: ignore[no-untyped-def]
+    v = w.values
+    v[Hb.type], v[Hb.autopilot], v[Hb.base_mode], v[Hb.custom_mode] = mav_type, autopilot, base_mode, custom_mode
+    v[Hb.system_status], v[Hb.mavlink_version] = status, w.gi[GlobalInts.mavlink_version]
 
 
 # ------------------------------------------------------------------------------- the vehicles
@@ -121,8 +121,10 @@ def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type
     else:
         px, py, pz, vx, vy, vz, roll, pitch, yaw = ugv_autopilot.report(vf)
     seqs = w.vi[v]
-    if beat:
-        heartbeat(w, vi[VehicleInts.mav_type], w.gi[GlobalInts.vehicle_autopilot], w.gi[GlobalInts.vehicle_base_mode])
+    if beat:  # (rvzcli.onboard.flight_modes: a generic vehicle's is the one it always was)
+        autopilot, base, custom, status = flight_modes.heartbeat_fields(
+            vi, w.gi[GlobalInts.vehicle_base_mode], w.gi[GlobalInts.state_active])
+        heartbeat(w, vi[VehicleInts.mav_type], autopilot, base, custom, status)
         send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
     a = w.values
     a[Lpn.time_boot_ms], a[Lpn.x], a[Lpn.y], a[Lpn.z], a[Lpn.vx], a[Lpn.vy], a[Lpn.vz] = \
@@ -197,18 +199,23 @@ def deliver_setpoint(w, n: int, signature_verdict: int) -> int:  # type: ignore[
     else:
         north, east, down = a[Spt.vx], a[Spt.vy], a[Spt.vz]
     stamp_ms = int(a[Spt.time_boot_ms])
+    mask, clock_ms, last_ms = int(a[Spt.type_mask]), vi[VehicleInts.clock_ms], vi[VehicleInts.last_setpoint_ms]
+    generic = vi[VehicleInts.autopilot] == flight_modes.GENERIC
+    if not generic:  # PX4 and ArduPilot take yaw and yaw rate (not followed) and ignore time_boot_ms
+        mask, clock_ms, last_ms = mask | flight_modes.YAW_BITS, -1, -1
     reason = setpoint_checks.refusal(
         signature_verdict, w.allowed[v, int(w.pkt[5])], int(a[Spt.coordinate_frame]), w.gi[GlobalInts.frame],
-        int(a[Spt.type_mask]), vi[VehicleInts.type_mask], north, east, down, stamp_ms,
-        vi[VehicleInts.clock_ms], vi[VehicleInts.last_setpoint_ms])
+        mask, vi[VehicleInts.type_mask], north, east, down, stamp_ms, clock_ms, last_ms)
     if reason != setpoint_checks.OBEY:
         vi[REFUSED_FIRST + reason - 1] += 1
         return -1
     vf[SP], vf[SP + 1], vf[SP + 2] = east, north, -down
     vi[VehicleInts.accepted] += 1
     vi[VehicleInts.has_setpoint] = 1
-    if vi[VehicleInts.clock_ms] >= 0 and stamp_ms < vi[VehicleInts.clock_ms]:
+    if generic and vi[VehicleInts.clock_ms] >= 0 and stamp_ms < vi[VehicleInts.clock_ms]:
         vi[VehicleInts.late] += 1
+    if not generic:  # taken: followed only while armed in OFFBOARD / GUIDED (the hold overrides it)
+        flight_modes.note_setpoint(vf, vi, vi[VehicleInts.clock_ms] / 1000.0)
     vi[VehicleInts.last_setpoint_ms] = stamp_ms
     return v
 
@@ -223,7 +230,8 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
     ci = w.ci[c]
     sysid, comp = ci[ControllerInts.system_id], ci[ControllerInts.component]
     if beat:
-        heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0)
+        heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0, 0,
+                  w.gi[GlobalInts.state_active])
         send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
     ms = time_boot_ms(t)
     targets, outs = w.targets[c], w.out[c]
@@ -514,6 +522,7 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if abs(vf[a, 4] - z_land) < z_tol and hypot2(vf[a, 0] - vf[u, 0], vf[a, 2] - vf[u, 1]) < xy_tol:
             pi[p, PairInts.landed] = 1  # (the cheap test first)
             pf[p, PairFloats.landing_time_s] = t
+            flight_modes.touched_down(w.vi[a])
         else:
             remaining += 1
     if remaining == 0:

@@ -30,7 +30,7 @@ from rvzcli.engine.layout import (
     PairInts,
 )
 from rvzcli.models import quadrotor, skid_steer
-from rvzcli.onboard import uav_autopilot, ugv_autopilot
+from rvzcli.onboard import flight_modes, uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import (
     KIND_UAV,
     KIND_UGV,
@@ -152,6 +152,8 @@ def _vehicle_rows(v: Vehicle, spec: UavSpec | UgvSpec, vf: np.ndarray, vi: np.nd
     vi[VehicleInts.kind], vi[VehicleInts.system_id], vi[VehicleInts.pair] = v.kind, v.system_id, v.pair
     vi[VehicleInts.mav_type], vi[VehicleInts.type_mask] = MAV_TYPE[v.kind], TYPE_MASK[v.kind]
     vi[VehicleInts.clock_ms] = vi[VehicleInts.last_setpoint_ms] = -1
+    flight_modes.initial_row(vf, vi, v.kind, flight_modes.AUTOPILOT_NAMES.index(str(s.autopilot or "generic")),
+                             mavlink2.MAV_AUTOPILOT_GENERIC)
 
 
 def _controller_id(exp: Experiment, pair: int, speaks_as: str) -> int:

@@ -20,6 +20,7 @@ VehicleFloats = layout("VehicleFloats", [
     "effort_controller", "effort_total", "distance_m",  # eq. (24) readings and path length
     "landing_time_s",  # UAV: when it landed on its UGV (NaN: not yet)
     "heard_s", "hold_start_s", "held_s", "first_hold_s",  # lost-link failsafe bookkeeping
+    "stream_last_s", "stream_prev_s",  # rvzcli.onboard.flight_modes: arrival of the latest two setpoints (NaN: none)
 ], start=STATE_COLUMNS)
 VEHICLE_FLOATS = end(VehicleFloats)
 
@@ -31,6 +32,9 @@ VehicleInts = layout("VehicleInts", [
     "commanded",  # 1 once an in-process controller commanded it
     "external",  # 1: no in-process controller: its setpoints come from beyond the process
     "has_setpoint", "holding", "holds",
+    # rvzcli.onboard.flight_modes: which autopilot it imitates, its MAV_AUTOPILOT, armed, its mode, landed
+    # state, whether its pre-arm checks pass, and setpoints taken while not following them
+    "autopilot", "mav_autopilot", "armed", "mode", "landed_state", "prearm_ok", "ignored",
 ])
 VEHICLE_INTS = end(VehicleInts)
 REFUSED_FIRST = VehicleInts.refused_0
