@@ -58,22 +58,48 @@ def _positive(name: str, value: float) -> float:
     return value
 
 
+class AutopilotChoice(StrEnum):
+    FILE = "file"
+    GENERIC = "generic"
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+def with_autopilot(exp: Experiment, autopilot: AutopilotChoice) -> Experiment:
+    """Every vehicle of `exp` with `autopilot` (FILE: as the file says)."""
+    if autopilot is AutopilotChoice.FILE:
+        return exp
+    keys: dict[str, object] = {}
+    for kind, specs in (("uav", exp.uavs), ("ugv", exp.ugvs)):
+        for i in range(len(specs)):
+            keys[f"{kind}.autopilot" if len(specs) == 1 else f"{kind}.{i + 1}.autopilot"] = autopilot.value
+    return exp.replace(keys)
+
+
+def _vehicles(exp: Experiment) -> list[tuple[str, int, int]]:
+    return [(kind, p, spec.system_id) for p, pair in enumerate(exp.pairs) for kind, spec in zip(("uav", "ugv"), pair,
+                                                                                               strict=True)]
+
+
 def run_over_link(
-    exp: Experiment, choice: str, link: str, options: LiveOptions,
+    exp: Experiment, choice: str, link: str | list[str], options: LiveOptions,
     out: Path | None, force: bool, quiet: bool,
 ) -> tuple[RunResult, LiveTransport, Path]:
-    """Open the UDP link, wait for a peer if listening, then run. An existing run at `out` (with
-    `force`) is replaced only once this run has finished: a link that cannot open or a peer that
-    never comes leaves it as it was."""
+    """Open the UDP link (or one endpoint per vehicle), wait for a peer if listening, then run. An
+    existing run at `out` (with `force`) is replaced only once this run has finished: a link that
+    cannot open or a peer that never comes leaves it as it was."""
+    from rvzcli.live.endpoints import open_link, split_links
     from rvzcli.live.transport import LiveTransport
-    from rvzcli.live.udp import Direction, UdpPort, parse_link_address
+    from rvzcli.live.udp import Direction
     from rvzcli.studies.runs import default_directory, execute_run, output_directory
 
-    address = parse_link_address(link)
+    links = [link] if isinstance(link, str) else list(link)
+    split_links(links)  # a bad spelling is refused before anything opens
     target = out if out is not None else default_directory("", exp.name, f"-{choice}")
-    with output_directory(target, force, "run", warn_line) as run_dir, UdpPort(address) as port:
+    with output_directory(target, force, "run", warn_line) as run_dir, open_link(links, _vehicles(exp)) as port:
+        address = port.address
         external = str(choice) == EXTERNAL
-        transport = LiveTransport(exp, port, options, external)
+        transport = LiveTransport(exp, port, options, external)  # type: ignore[arg-type]
         who = "the external controller" if external else "a ground station"
         transport.wait_for_peer(lambda: err_console.print(escape(
             f"waiting up to {options.connect_timeout_s:g} s for {who} to send to {address} ..."), soft_wrap=True))
@@ -116,7 +142,14 @@ def serve_command(
     controller: Annotated[ServeController, typer.Option(
         "--controller", "-c", help="Who commands the vehicles: external = a separate process over the link "
         "(e.g. experiments/external_consensus.py).")] = ServeController.EXTERNAL,
-    link: Annotated[str, typer.Option("--link", "-l", help=LINK_HELP)] = DEFAULT_SERVE_LINK,
+    link: Annotated[list[str] | None, typer.Option("--link", "-l", help=LINK_HELP + " Or one endpoint per vehicle, "
+                    "as a SITL fleet has: --link uav=udpin:127.0.0.1:14541 --link ugv=udpin:127.0.0.1:14542 (uavN= / "
+                    "ugvN= for pair N); each vehicle's packets then go only to its own endpoint's peers. "
+                    f"Default: {DEFAULT_SERVE_LINK}.", show_default=False)] = None,
+    autopilot: Annotated[AutopilotChoice, typer.Option(
+        "--autopilot", help="Whose arming and flight modes every vehicle has (as [uav] / [ugv] autopilot): px4 "
+        "follows setpoints only armed in OFFBOARD, ardupilot only armed in GUIDED; file: as the experiment "
+        "says.")] = AutopilotChoice.FILE,
     mode: Annotated[PacingChoice, typer.Option(
         "--mode", "-m", help="lockstep: simulated time advances only once every vehicle's controller has "
         "answered the tick (deterministic); realtime: each tick lasts 1/rate_hz wall-clock seconds divided by "
@@ -147,8 +180,8 @@ def serve_command(
         options = LiveOptions(Pacing(mode.value), _positive("--speed", speed),
                               _positive("--answer-timeout", answer_timeout),
                               _positive("--connect-timeout", connect_timeout), key)
-        exp = resolve_experiment(experiment, None)
-        result, transport, run_dir = run_over_link(exp, EXTERNAL, link, options,
+        exp = with_autopilot(resolve_experiment(experiment, None), autopilot)
+        result, transport, run_dir = run_over_link(exp, EXTERNAL, link or [DEFAULT_SERVE_LINK], options,
                                                    out, force, quiet)
     console.print(live_summary(result, transport, run_dir))
 

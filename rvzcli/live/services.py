@@ -40,12 +40,31 @@ class VehicleLink(Protocol):
     system_id: int
     kind: VehicleKind
     mav: mavlink2.MAVLink  # pymavlink's encoder for this vehicle's system and component
+    flight: FlightState | None  # a px4 / ardupilot vehicle's arming and modes; None: generic
 
     def pack(self, message: mavlink2.MAVLink_message) -> bytes:
         """The message as a packet of this vehicle, with its next sequence number."""
 
     def latest(self, msg_id: int) -> bytes | None:
         """A fresh copy (new sequence number) of the vehicle's latest packet of msg_id, if it sent one."""
+
+
+class FlightState(Protocol):
+    """A px4 / ardupilot vehicle's arming and flight modes (rvzcli.onboard.flight_modes, in the engine)."""
+
+    home: tuple[int, int, int]  # HOME_POSITION: latitude, longitude [1e-7 deg], altitude [mm]
+
+    def command(self, command: int, p1: float, p2: float, p3: float, time_s: float) -> int:
+        """Carry out a flight command (arm, set mode): its MAV_RESULT."""
+
+    def set_mode(self, base_mode: int, custom_mode: int, time_s: float) -> int:
+        """The SET_MODE message: its MAV_RESULT."""
+
+    @property
+    def landed_state(self) -> int: ...
+
+    @property
+    def armable(self) -> bool: ...
 
 M = mavlink2
 SYS_STATUS_DEFAULT_INTERVAL_S = 1.0  # MAVLink convention for SYS_STATUS, as HEARTBEAT
@@ -67,6 +86,13 @@ _CONTROLS = {
 # health: 1 = "no error". Nothing in a simulated vehicle fails, so every subsystem bit reads healthy
 # (with 0 for the absent ones, MAVProxy announces a "fence breach" on the first SYS_STATUS).
 _HEALTHY = sum(v for v in M.enums["MAV_SYS_STATUS_SENSOR"] if v < M.MAV_SYS_STATUS_EXTENSION_USED)
+# what a px4 / ardupilot vehicle reports present, enabled and healthy (MAVSDK's health: gyro, accelerometer,
+# magnetometer, position; "armable" is the pre-arm check's health bit)
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS)
+_FLIGHT_COMMANDS = (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_DO_SET_MODE)
+_FLIGHT_STREAMS = (M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE)
+FLIGHT_STATE_INTERVAL_S = 1.0  # HOME_POSITION and EXTENDED_SYS_STATE of a px4 / ardupilot vehicle
 _CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                  | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 _REQUESTS = (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL,
@@ -93,6 +119,10 @@ class VehicleServices:
         self._last_sys_status_s: float | None = None
         self.commands_accepted = 0
         self.commands_refused = 0  # DENIED or UNSUPPORTED
+        self.flight = getattr(endpoint, "flight", None)
+        if self.flight is not None:
+            self.streamed.update(_FLIGHT_STREAMS)
+        self._last_flight_s: float | None = None
 
     # --------------------------------------------------------------------------- rates per peer
 
@@ -136,11 +166,35 @@ class VehicleServices:
     # ------------------------------------------------------------------------------- messages
 
     def sys_status_packet(self, received: int, malformed: int) -> bytes:
-        controls = _CONTROLS[self.endpoint.kind]
+        controls = present = _CONTROLS[self.endpoint.kind]
+        health = _HEALTHY
+        if self.flight is not None:
+            present = controls | _SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK
+            health = _HEALTHY if self.flight.armable else _HEALTHY & ~M.MAV_SYS_STATUS_PREARM_CHECK
         drop_rate = round(10000 * malformed / received) if received else 0  # c%
         return self.endpoint.pack(self.endpoint.mav.sys_status_encode(
-            controls, controls, _HEALTHY, 0, 0xFFFF, -1, -1, min(drop_rate, 10000), malformed & 0xFFFF,
+            present, present, health, 0, 0xFFFF, -1, -1, min(drop_rate, 10000), malformed & 0xFFFF,
             0, 0, 0, 0))
+
+    def flight_packets(self, time_s: float) -> list[bytes]:
+        """A px4 / ardupilot vehicle's EXTENDED_SYS_STATE and HOME_POSITION when due (1 Hz), else none."""
+        last = self._last_flight_s
+        if self.flight is None or (last is not None and time_s - last < FLIGHT_STATE_INTERVAL_S - 1e-9):
+            return []
+        self._last_flight_s = time_s
+        return [self._extended_sys_state(), self._home_position()]
+
+    def _extended_sys_state(self) -> bytes:
+        assert self.flight is not None
+        return self.endpoint.pack(self.endpoint.mav.extended_sys_state_encode(
+            M.MAV_VTOL_STATE_UNDEFINED, self.flight.landed_state))
+
+    def _home_position(self) -> bytes:
+        """The home is the paper frame's origin ([home]): local position 0."""
+        assert self.flight is not None
+        lat, lon, alt = self.flight.home
+        return self.endpoint.pack(self.endpoint.mav.home_position_encode(
+            lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0))
 
     def statustext_packet(self, text: str, severity: int = M.MAV_SEVERITY_INFO) -> bytes:
         return self.endpoint.pack(self.endpoint.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
@@ -170,6 +224,10 @@ class VehicleServices:
             return [self._message_interval(peer, int(param2))]
         if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
             return [self.sys_status_packet(0, 0)]
+        if self.flight is not None and msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            return [self._home_position()]
+        if self.flight is not None and msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return [self._extended_sys_state()]
         if msg_id in self.streamed:  # what the engine sends: its latest, with a new sequence number
             fresh = self.endpoint.latest(msg_id)
             return [fresh] if fresh is not None else None
@@ -187,6 +245,9 @@ class VehicleServices:
         msg_id = message.get_msgId()
         if msg_id in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
             return self._command(message, peer, time_s)
+        if msg_id == M.MAVLINK_MSG_ID_SET_MODE and self.flight is not None:  # MAVROS: answered as DO_SET_MODE
+            result = self.flight.set_mode(message.base_mode, message.custom_mode, time_s)
+            return [self._ack(M.MAV_CMD_DO_SET_MODE, result, message)]
         if msg_id == M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM:
             self._data_stream(message, peer)
             return []
@@ -206,13 +267,20 @@ class VehicleServices:
         result, extra = M.MAV_RESULT_UNSUPPORTED, None
         if command in _REQUESTS:
             result, extra = self._request(command, message, peer, time_s)
+        elif self.flight is not None and command in _FLIGHT_COMMANDS:
+            result = self.flight.command(command, message.param1, message.param2, message.param3, time_s)
+        elif self.flight is not None and command == M.MAV_CMD_GET_HOME_POSITION:
+            result, extra = M.MAV_RESULT_ACCEPTED, [self._home_position()]
+        return [self._ack(command, result, message), *(extra or [])]
+
+    def _ack(self, command: int, result: int, message: M.MAVLink_message) -> bytes:
+        """COMMAND_ACK to the sender of `message`, counted."""
         if result == M.MAV_RESULT_ACCEPTED:
             self.commands_accepted += 1
         else:
             self.commands_refused += 1
-        ack = self.endpoint.pack(self.endpoint.mav.command_ack_encode(
+        return self.endpoint.pack(self.endpoint.mav.command_ack_encode(
             command, result, 0, 0, message.get_srcSystem(), message.get_srcComponent()))
-        return [ack, *(extra or [])]
 
     def _request(self, command: int, message: M.MAVLink_message, peer: Peer,
                  time_s: float) -> tuple[int, list[bytes] | None]:

@@ -41,6 +41,7 @@ from rvzcli.link.signing import SignatureCheck
 from rvzcli.live.pacing import Pacing
 from rvzcli.live.services import VehicleServices
 from rvzcli.live.udp import Direction, Framed, Framer, Peer, UdpPort, is_unknown
+from rvzcli.onboard import flight_modes
 from rvzcli.onboard.state import REFUSAL_REASONS, VehicleInts
 
 FIRST_ANSWER_RESEND_S = 1.0  # lock-step, until a controller first answers: resend the tick's telemetry
@@ -110,6 +111,38 @@ class TlogIntake:
         return None
 
 
+class EngineFlight:
+    """A px4 / ardupilot engine vehicle's arming and modes, as its live services reach them: each
+    command is carried out by the engine's own rule (rvzcli.onboard.flight_modes) on its row."""
+
+    def __init__(self, run: EngineRun, index: int) -> None:
+        self.run, self.index = run, index
+        home = run.exp.home
+        self.home = (round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7), round(home.altitude_m * 1000))
+
+    def _rows(self) -> tuple[object, object]:
+        w = self.run.world
+        return w.vf[self.index], w.vi[self.index]
+
+    def command(self, command: int, p1: float, p2: float, p3: float, time_s: float) -> int:
+        vf, vi = self._rows()
+        return int(flight_modes.command(vf, vi, time_s, command, p1, p2, p3))
+
+    def set_mode(self, base_mode: int, custom_mode: int, time_s: float) -> int:
+        vf, vi = self._rows()
+        if int(vi[VehicleInts.autopilot]) == flight_modes.PX4:  # main mode << 16 | sub mode << 24
+            return int(flight_modes.set_mode(vf, vi, time_s, base_mode, custom_mode >> 16 & 0xFF, custom_mode >> 24))
+        return int(flight_modes.set_mode(vf, vi, time_s, base_mode, custom_mode, 0))
+
+    @property
+    def landed_state(self) -> int:
+        return int(self.run.world.vi[self.index, VehicleInts.landed_state])
+
+    @property
+    def armable(self) -> bool:
+        return bool(self.run.world.vi[self.index, VehicleInts.prearm_ok])
+
+
 class EngineVehicleLink:
     """One engine vehicle as its live services see it: pymavlink packs their answers, with the
     sequence numbers the engine keeps for the vehicle, so a ground station sees one numbered stream."""
@@ -122,6 +155,8 @@ class EngineVehicleLink:
         self.mav = mavlink2.MAVLink(None, srcSystem=vehicle.system_id, srcComponent=VEHICLE_COMPONENT)
         self._latest: dict[int, bytes] = {}
         self._parser = mavlink2.MAVLink(None)
+        generic = run.world.vi[index, VehicleInts.autopilot] == flight_modes.GENERIC
+        self.flight = None if generic else EngineFlight(run, index)
 
     def pack(self, message: mavlink2.MAVLink_message) -> bytes:
         self.mav.seq = self.run.next_seq(self.index)
@@ -208,7 +243,7 @@ class LiveTransport:
             return
         self.links[source].saw(packet)
         msg_id = message_id(packet)
-        for peer in self.port.peers:
+        for peer in self.port.peers_of(source):
             if services.admit(peer, msg_id, self._now_s):
                 self.port.send(packet, peer)
 
@@ -222,6 +257,8 @@ class LiveTransport:
         for svc in self.services.values():
             if svc.sys_status_due(time_s, self.port.peers):
                 self._send_own(svc.sys_status_packet(self.packets_in, self.malformed))
+            for packet in svc.flight_packets(time_s):
+                self._send_own(packet)
         pending, self._pending = self._pending, []
         self._take_in(pending)
         if self.options.pacing is Pacing.LOCKSTEP:
@@ -257,8 +294,8 @@ class LiveTransport:
                 self._silent |= waiting - self._answered
                 return
             if first and now >= resend_at:  # a controller started after this tick's telemetry went out
-                for peer in self.port.peers:
-                    for packet in self._tick_packets:
+                for packet in self._tick_packets:
+                    for peer in self.port.peers_of(packet[5] if packet[0] == 0xFD else packet[3]):
                         self.port.send(packet, peer)
                 resend_at = now + FIRST_ANSWER_RESEND_S
             self._take_in(self.port.receive(min(deadline, resend_at if first else deadline) - now))
@@ -317,10 +354,13 @@ class LiveTransport:
         for svc in self.services.values():
             self._send_own(svc.statustext_packet(f"rvz: run ended at t = {time_s:.2f} s: {outcome}"))
             link = self.links[svc.system_id]
-            gi = run.world.gi
+            vi, gi = run.world.vi[link.index], run.world.gi
+            autopilot, base, custom, _ = flight_modes.heartbeat_fields(
+                vi, gi[GlobalInts.vehicle_base_mode], gi[GlobalInts.state_active])
+            for packet in svc.flight_packets(math.inf):  # a px4 / ardupilot UAV reports its landing
+                self._send_own(packet)
             self._send_own(link.pack(link.mav.heartbeat_encode(
-                int(run.world.vi[link.index, VehicleInts.mav_type]), int(gi[GlobalInts.vehicle_autopilot]),
-                int(gi[GlobalInts.vehicle_base_mode]), 0, mavlink2.MAV_STATE_POWEROFF)))
+                int(vi[VehicleInts.mav_type]), int(autopilot), int(base), int(custom), mavlink2.MAV_STATE_POWEROFF)))
 
     @property
     def wall_time_s(self) -> float:

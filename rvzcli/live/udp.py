@@ -96,6 +96,10 @@ class UdpPort:
         host, port = self.sock.getsockname()
         return str(host), int(port)
 
+    def peers_of(self, system_id: int) -> list[Peer]:
+        """The peers a vehicle's packets go to: on one link, every peer (rvzcli.live.endpoints: its own)."""
+        return self.peers
+
     def close(self) -> None:
         self.sock.close()
 
