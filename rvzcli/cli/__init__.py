@@ -9,6 +9,7 @@ import typer
 from rvzcli.cli import (
     bench_commands,
     design_commands,
+    fly_commands,
     keys_commands,
     live_commands,
     run_commands,
@@ -26,6 +27,7 @@ app = typer.Typer(
 )
 run_commands.register(app)
 live_commands.register(app)
+fly_commands.register(app)
 telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)

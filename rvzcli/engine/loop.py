@@ -143,19 +143,28 @@ def _step_ticks(run: EngineRun, k: int, k_end: int, transport: Transport | None)
         run.begin_tick(k)
         if transport is not None:
             transport.exchange(run, k, float(T.tick_time(w, k)))
-        if plugin is not None and plugin.compiled:
-            T.controllers_tick(w, k, plugin.update)
-        elif plugin is not None:
-            t = float(T.tick_time(w, k))
-            for c in range(w.ci.shape[0]):
-                heard, commands = w.ci[c, ControllerInts.n_heard], w.ci[c, ControllerInts.n_commands]
-                count = plugin.update(t, int(w.ci[c, ControllerInts.role]), w.known[c, :heard], w.cparams[c],
-                                      w.memory[c], w.obstacles, w.out[c, :commands])
-                T.send_commands(w, c, k, int(count))
+        if plugin is not None:
+            controllers_turn(run, k)
         k += 1
         if T.end_tick(w, k - 1) != RUNNING:
             break
     return k
+
+
+def controllers_turn(run: EngineRun, k: int) -> None:
+    """Every controller's update and setpoints in tick k, from what it heard (its `known` rows): the
+    compiled plug-in inside the compiled tick, a plain-Python one called here (also `rvz fly`'s turn)."""
+    w, plugin = run.world, run.plugin
+    assert plugin is not None
+    if plugin.compiled:
+        T.controllers_tick(w, k, plugin.update)
+        return
+    t = float(T.tick_time(w, k))
+    for c in range(w.ci.shape[0]):
+        heard, commands = w.ci[c, ControllerInts.n_heard], w.ci[c, ControllerInts.n_commands]
+        count = plugin.update(t, int(w.ci[c, ControllerInts.role]), w.known[c, :heard], w.cparams[c],
+                              w.memory[c], w.obstacles, w.out[c, :commands])
+        T.send_commands(w, c, k, int(count))
 
 
 __all__ = ["EXTERNAL", "TIMESERIES_COLUMNS", "ControllerChoice", "EngineRun", "RunResult", "Transport", "simulate"]
