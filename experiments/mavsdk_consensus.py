@@ -27,12 +27,11 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from external_consensus import UavController, enu, load_settings, ugv_command  # noqa: E402
-
-from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action  # noqa: E402
-from mavsdk.plugins.offboard import AccelerationNed, Offboard, VelocityNedYaw  # noqa: E402
-from mavsdk.plugins.telemetry import LandedState, Telemetry  # noqa: E402
+from external_consensus import UavController, enu, load_settings, ugv_command
+from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.offboard import AccelerationNed, Offboard, VelocityNedYaw
+from mavsdk.plugins.telemetry import LandedState, Telemetry
 
 
 class Vehicle:
@@ -71,6 +70,9 @@ def fly(args: argparse.Namespace) -> float:
             v.offboard.start()
         start = time.monotonic()
         while time.monotonic() - start < args.max_s:
+            for name, v in (("UAV", uav), ("UGV", ugv)):
+                if not v.system.is_connected():
+                    raise RuntimeError(f"lost the {name} (no HEARTBEAT): the run ended without a landing")
             a, g = uav.telemetry.position_velocity_ned(), ugv.telemetry.position_velocity_ned()
             pa = enu(a.position.north_m, a.position.east_m, a.position.down_m)
             va = enu(a.velocity.north_m_s, a.velocity.east_m_s, a.velocity.down_m_s)

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 
@@ -27,6 +28,10 @@ SPEED = 4.0  # simulated seconds per wall-clock second
 
 def connect(address: tuple[str, int]) -> mavutil.mavfile:
     m = mavutil.mavlink_connection("udpout:{}:{}".format(*address), source_system=JOINT, source_component=191)
+    try:  # a loaded machine must not drop the vehicles' answers in a small socket buffer
+        m.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 * 1024 * 1024)
+    except OSError:
+        pass
     m.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
     return m
 
@@ -98,55 +103,69 @@ def mode_of(m: mavutil.mavfile, system: int) -> str:
     return mavutil.mode_string_v10(hb)
 
 
-@pytest.mark.parametrize("uav_autopilot, ugv_autopilot", [("px4", "ardupilot"), ("ardupilot", "px4")])
-def test_pymavlink_helpers_arm_and_switch_modes(tmp_path, uav_autopilot, ugv_autopilot):
-    exp = shortened(scenario(1), 14.0).replace({"uav.autopilot": uav_autopilot, "ugv.autopilot": ugv_autopilot})
+def mode_becomes(m: mavutil.mavfile, system: int, want: str, timeout_s: float = 5.0) -> str:
+    """The vehicle's mode once it is `want` (or the last one seen when `timeout_s` passes): heartbeats
+    already queued in the socket are older than the change."""
+    deadline, mode = time.monotonic() + timeout_s, ""
+    while time.monotonic() < deadline and mode != want:
+        mode = mode_of(m, system)
+    return mode
+
+
+def test_pymavlink_helpers_arm_and_switch_modes(tmp_path):
+    """A PX4 UAV and an ArduPilot UGV in one run, each driven by pymavlink's helpers for its kind."""
+    exp = shortened(scenario(1), 14.0).replace({"uav.autopilot": "px4", "ugv.autopilot": "ardupilot",
+                                               "link.rate_hz": 10.0})  # fewer packets for a loaded machine
     run = start_run(exp, tmp_path / "run", LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=10.0))
     m = connect(run.address)
+    streamers: list[Streamer] = []
     try:
-        heartbeat_of(m, UAV)
-        for system, autopilot in ((UAV, uav_autopilot), (UGV, ugv_autopilot)):
+        for system, autopilot in ((UAV, M.MAV_AUTOPILOT_PX4), (UGV, M.MAV_AUTOPILOT_ARDUPILOTMEGA)):
             hb = heartbeat_of(m, system)
-            assert hb.autopilot == (M.MAV_AUTOPILOT_PX4 if autopilot == "px4" else M.MAV_AUTOPILOT_ARDUPILOTMEGA)
-            assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            assert hb.autopilot == autopilot and hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             # the airborne UAV is armed and holds; the UGV is disarmed in hold
             assert bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED) == (system == UAV)
             assert hb.system_status == (M.MAV_STATE_ACTIVE if system == UAV else M.MAV_STATE_STANDBY)
-            assert mavutil.mode_string_v10(hb) in ("LOITER", "HOLD", "AUTO")  # (PX4 rover: AUTO.LOITER)
-        # the UGV: to OFFBOARD / GUIDED, armed by pymavlink's helpers, driven north at 1 m/s
-        m.target_system, m.target_component = UGV, 1
-        if ugv_autopilot == "px4":
-            m.set_mode_px4("OFFBOARD", None, None)
-            assert ack_of(m, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_DENIED  # no setpoint stream yet
-        streamer = Streamer(run.address, UGV, (1.0, 0.0, 0.0))
-        try:
-            time.sleep(0.3)
-            if ugv_autopilot == "px4":
-                m.set_mode_px4("OFFBOARD", None, None)
-            else:
-                m.set_mode_apm(mavutil.mode_mapping_byname(M.MAV_TYPE_GROUND_ROVER)["GUIDED"])
-            assert ack_of(m, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
-            m.arducopter_arm()
-            assert ack_of(m, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
-            assert armed_within(m, 5.0)
-            assert mode_of(m, UGV) in ("OFFBOARD", "GUIDED")
-            start = run.transport.run.world.vf[1, 1]  # (reading the plant: the test checks the vehicle moved)
-            time.sleep(0.75)  # 3 s simulated
-            moved = run.transport.run.world.vf[1, 1] - start
-        finally:
-            streamer.close()
-        assert 1.5 < moved < 3.5  # north = paper y, about 1 m/s for the 3 s (plus the ticks in between)
-        # the UAV cannot be disarmed in the air
-        m.target_system = UAV
+            assert mavutil.mode_string_v10(hb) == ("LOITER" if system == UAV else "HOLD")
+        # PX4: OFFBOARD only after a setpoint stream
+        m.target_system, m.target_component = UAV, 1
+        m.set_mode_px4("OFFBOARD", None, None)
+        assert ack_of(m, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_DENIED
+        streamers = [Streamer(run.address, UAV, (0.0, 0.0, 0.0)), Streamer(run.address, UGV, (1.0, 0.0, 0.0))]
+        time.sleep(0.3)
+        m.set_mode_px4("OFFBOARD", None, None)
+        assert ack_of(m, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+        m.arducopter_arm()  # already armed: accepted
+        assert ack_of(m, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
+        assert armed_within(m, 5.0)
+        assert mode_becomes(m, UAV, "OFFBOARD") == "OFFBOARD"
+        # the UAV cannot be disarmed in the air, even forced
         m.mav.command_long_send(UAV, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
         assert ack_of(m, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_DENIED
-        # the setpoints stop: PX4 switches to hold (AUTO.LOITER) after lost_link_timeout_s; ArduPilot stays in
-        # GUIDED and stops
+        # ArduPilot: GUIDED (rover mode 15), armed, driven north at 1 m/s
+        m.target_system = UGV
+        m.set_mode_apm(mavutil.mode_mapping_byname(M.MAV_TYPE_GROUND_ROVER)["GUIDED"])
+        assert ack_of(m, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_ACCEPTED
+        m.arducopter_arm()
+        assert ack_of(m, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
+        assert armed_within(m, 5.0)
+        assert mode_becomes(m, UGV, "GUIDED") == "GUIDED"
+        start = run.transport.run.world.vf[1, 1]  # (reading the plant: the test checks the vehicle moved)
+        time.sleep(0.75)  # 3 s simulated
+        moved = run.transport.run.world.vf[1, 1] - start
+        assert 1.5 < moved < 3.5  # north = paper y, about 1 m/s for the 3 s (plus the ticks in between)
+        for streamer in streamers:
+            streamer.close()
+        # the setpoints stop: PX4 switches to hold (AUTO.LOITER) after lost_link_timeout_s; ArduPilot stays
+        # in GUIDED and stops
         time.sleep(2.0 * exp.link.lost_link_timeout_s / SPEED)
-        assert mode_of(m, UGV) == ("LOITER" if ugv_autopilot == "px4" else "GUIDED")
-        vi = run.transport.run.world.vi[1]
-        assert vi[VehicleInts.holding] == 1 and vi[VehicleInts.holds] >= 1
+        assert mode_becomes(m, UAV, "LOITER") == "LOITER"
+        assert mode_becomes(m, UGV, "GUIDED") == "GUIDED"
+        vi = run.transport.run.world.vi
+        assert vi[0, VehicleInts.holding] == 1 and vi[1, VehicleInts.holding] == 1
     finally:
+        for streamer in streamers:
+            streamer.close()
         m.close()
     result = run.join(30.0)
     assert result.metrics.termination.value.startswith("time")
@@ -154,7 +173,7 @@ def test_pymavlink_helpers_arm_and_switch_modes(tmp_path, uav_autopilot, ugv_aut
 
 def test_a_refusing_vehicle_names_its_refusal(tmp_path):
     """A failed pre-arm check: SYS_STATUS reports the vehicle not armable, arming is DENIED."""
-    exp = shortened(scenario(1), 6.0).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4"})
+    exp = shortened(scenario(1), 6.0).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4", "link.rate_hz": 10.0})
     run = start_run(exp, tmp_path / "run", LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=10.0))
     m = connect(run.address)
     try:

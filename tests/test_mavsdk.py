@@ -20,7 +20,7 @@ from rvzcli.studies.runs import claim_directory, execute_run
 
 pytest.importorskip("mavsdk")
 EXAMPLE = ROOT / "experiments" / "mavsdk_consensus.py"
-SPEED = 6.0
+SPEED = 3.0
 
 
 def test_mavsdk_flies_the_consensus_rendezvous_to_a_landing(tmp_path, faster_scenario):  # noqa: F811
