@@ -23,6 +23,7 @@ own autopilot without modes) is flown without arming or mode changes.
 from __future__ import annotations
 
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -179,8 +180,6 @@ class Flight:
                 self._send(remote, packet)
 
     def _receive(self, timeout_s: float) -> None:
-        import select
-
         ready, _, _ = select.select([p.sock for p in self.ports], [], [], max(timeout_s, 0.0))
         for port in self.ports:
             if port.sock not in ready:
@@ -316,8 +315,9 @@ class Flight:
             if r.modes and r.following():
                 r.confirmed = True
             elif r.modes and r.confirmed:
-                raise self.abort(f"{r.name.upper()} left {'OFFBOARD' if r.heartbeat.autopilot == 12 else 'GUIDED'} "
-                                 f"(now {r.mode_name()})")
+                wanted = "OFFBOARD" if r.heartbeat is not None and r.heartbeat.autopilot == M.MAV_AUTOPILOT_PX4 \
+                    else "GUIDED"
+                raise self.abort(f"{r.name.upper()} left {wanted} (now {r.mode_name()})")
         self._check_limits()
 
     def abort(self, why: str) -> FlightAborted:
