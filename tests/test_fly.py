@@ -72,7 +72,8 @@ def test_fly_lands_px4_vehicles_in_lockstep_as_the_in_process_run(tmp_path, fast
 
 
 def test_fly_names_the_refusal_of_a_vehicle_that_will_not_arm(tmp_path, faster_scenario):
-    exp = load_experiment(faster_scenario).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4"})
+    exp = load_experiment(faster_scenario).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4",
+                                                    "sim.duration_s": 2.0})
     run = start_run(exp, tmp_path / "served", LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=0.5,
                                                           connect_timeout_s=20.0))
     lines: list[str] = []
@@ -98,3 +99,23 @@ def test_fly_names_the_refusal_of_a_vehicle_that_will_not_arm(tmp_path, faster_s
 def test_fly_command_refuses_bad_options():
     result = CliRunner().invoke(app, ["fly", "--speed-limit", "0"])
     assert result.exit_code != 0 and "--speed-limit must be > 0" in result.output
+
+
+def test_fly_holds_both_vehicles_when_one_leaves_the_geofence(tmp_path, faster_scenario):
+    exp = load_experiment(faster_scenario).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4",
+                                                    "sim.duration_s": 2.0})
+    run = start_run(exp, tmp_path / "served", LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=0.5,
+                                                          connect_timeout_s=20.0))
+    port = UdpPort(LinkAddress(Direction.OUT, *run.address))
+    lines: list[str] = []
+    try:
+        flight = Flight(exp, "consensus", {1: port, 2: port}, FlyOptions(connect_timeout_s=20.0, geofence_m=1.0),
+                        None, lines.append)
+        with pytest.raises(FlightAborted, match="left the geofence"):
+            flight.fly()
+    finally:
+        port.close()
+    run.join(60.0)
+    vi = run.transport.run.world.vi
+    assert list(vi[:, VehicleInts.mode]) == [1, 1]  # both in hold (AUTO.LOITER)
+    assert "aborted: " in flight.outcome
