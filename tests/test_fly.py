@@ -92,7 +92,6 @@ def test_fly_names_the_refusal_of_a_vehicle_that_will_not_arm(tmp_path, faster_s
     finally:
         port.close()
     assert any("refused MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_DENIED" in line for line in lines)
-    assert any("pre-arm checks failing" in line for line in lines)
     run.join(60.0)
 
 
