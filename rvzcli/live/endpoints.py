@@ -80,6 +80,18 @@ class VehiclePorts:
         return list(port.peers) if port is not None else []
 
     @property
+    def gone(self) -> list[Peer]:
+        return [peer for port in self.ports for peer in port.gone]
+
+    @property
+    def heard(self) -> dict[Peer, float]:
+        return {peer: t for port in self.ports for peer, t in port.heard.items()}
+
+    def drop_silent(self, timeout_s: float) -> list[Peer]:
+        """Each endpoint's silent peers (rvzcli.live.udp.UdpPort.drop_silent)."""
+        return [peer for port in self.ports for peer in port.drop_silent(timeout_s)]
+
+    @property
     def datagrams_sent(self) -> int:
         return sum(p.datagrams_sent for p in self.ports)
 

@@ -21,6 +21,9 @@ VehicleFloats = layout("VehicleFloats", [
     "landing_time_s",  # UAV: when it landed on its UGV (NaN: not yet)
     "heard_s", "hold_start_s", "held_s", "first_hold_s",  # lost-link failsafe bookkeeping
     "stream_last_s", "stream_prev_s",  # rvzcli.onboard.flight_modes: arrival of the latest two setpoints (NaN: none)
+    "limited_0_s", "limited_1_s", "limited_2_s",  # time each actuator limit was active (rvzcli.onboard.limits)
+    "reported_x", "reported_y", "reported_z", "reported_vx", "reported_vy", "reported_vz",  # LOCAL_POSITION_NED's
+    "bias_x", "bias_y", "bias_z", "bias_vx", "bias_vy", "bias_vz",  # the sensors' drifting bias (paper frame)
 ], start=STATE_COLUMNS)
 VEHICLE_FLOATS = end(VehicleFloats)
 
@@ -35,7 +38,16 @@ VehicleInts = layout("VehicleInts", [
     # rvzcli.onboard.flight_modes: which autopilot it imitates, its MAV_AUTOPILOT, armed, its mode, landed
     # state, whether its pre-arm checks pass, and setpoints taken while not following them
     "autopilot", "mav_autopilot", "armed", "mode", "landed_state", "prearm_ok", "ignored",
+    "sensor_key",  # the key of its sensors' random stream (rvzcli.core.rng), from [sim] seed
 ])
 VEHICLE_INTS = end(VehicleInts)
 REFUSED_FIRST = VehicleInts.refused_0
 
+
+Sensors = layout("SensorParams", [
+    "position_noise_x_m", "position_noise_y_m", "position_noise_z_m",
+    "velocity_noise_x_m_s", "velocity_noise_y_m_s", "velocity_noise_z_m_s",
+    "position_walk_m_sqrt_s", "velocity_walk_m_s_sqrt_s", "tick_s",
+])
+"""[sensors] as the engine holds it (rvzcli.onboard.sensors): noise per axis, the bias walks, the tick."""
+SENSORS_SIZE = end(Sensors)
