@@ -26,8 +26,8 @@ UAV, UGV, JOINT = 1, 2, 100
 SPEED = 4.0  # simulated seconds per wall-clock second
 
 
-def connect(address: tuple[str, int]) -> mavutil.mavfile:
-    m = mavutil.mavlink_connection("udpout:{}:{}".format(*address), source_system=JOINT, source_component=191)
+def connect(address: tuple[str, int], system: int = JOINT) -> mavutil.mavfile:
+    m = mavutil.mavlink_connection("udpout:{}:{}".format(*address), source_system=system, source_component=191)
     try:  # a loaded machine must not drop the vehicles' answers in a small socket buffer
         m.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 16 * 1024 * 1024)
     except OSError:
@@ -71,7 +71,9 @@ class Streamer:
     """A second connection streaming setpoints to one vehicle from a thread until stopped."""
 
     def __init__(self, address: tuple[str, int], target: int, ned: tuple[float, float, float]) -> None:
-        self.m, self.target, self.ned = connect(address), target, ned
+        # as the vehicle's own controller (101 / 102): the joint id is the commanding connection's, and a
+        # vehicle takes one system id's setpoints from one address only
+        self.m, self.target, self.ned = connect(address, 100 + target), target, ned
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.run, daemon=True)
         self.thread.start()

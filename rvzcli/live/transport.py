@@ -378,7 +378,9 @@ class LiveTransport:
                 self._warn(f"refused setpoints for system {target} from {describe(source)}: the vehicle is "
                            f"commanded by {describe(self.owners.owner[target])} (competing source)")
             return
-        elif allowed and self._obeyed_ms.get(target) == stamp:  # from its owner, as just checked
+        elif allowed and self._obeyed_ms.get(target) == stamp and link is not None and link.flight is None:
+            # from its owner, as just checked (a px4 / ardupilot vehicle ignores time_boot_ms, as PX4 and
+            # ArduPilot do: a stream stamped 0, as many pymavlink scripts send, is a stream)
             self.repeated_setpoints += 1
             self.run.log(packet, self._k)
             return
