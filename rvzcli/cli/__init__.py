@@ -10,6 +10,7 @@ from rvzcli.cli import (
     bench_commands,
     design_commands,
     environments_commands,
+    fly_commands,
     keys_commands,
     live_commands,
     robustness_commands,
@@ -28,6 +29,7 @@ app = typer.Typer(
 )
 run_commands.register(app)
 live_commands.register(app)
+fly_commands.register(app)
 telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)

@@ -27,7 +27,7 @@ from typing import Any, NamedTuple, TypeVar
 import tomlkit
 
 from rvzcli.config import fields as obstacle_fields
-from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, ControllerPlacement, Derived, Section
+from rvzcli.config.schema import SCHEMA, SECTIONS, Autopilot, BadValue, ControllerPlacement, Derived, Section
 from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
@@ -112,6 +112,7 @@ class UavSpec:
     max_body_rate_rad_s: float | None = None
     motor_time_constant_s: float | None = None  # None: 0, no lag
     drag_coefficient_kg_s: float | None = None  # None: 0, no drag
+    autopilot: Autopilot | None = None  # whose flight modes (rvzcli.onboard.flight_modes); None: generic
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,6 +127,7 @@ class UgvSpec:
     max_speed_m_s: float | None = None  # actuator limits (rvzcli.onboard.limits); None: none
     max_accel_m_s2: float | None = None
     max_yaw_rate_rad_s: float | None = None
+    autopilot: Autopilot | None = None  # whose flight modes (rvzcli.onboard.flight_modes); None: generic
 
 
 @dataclass(frozen=True, slots=True)

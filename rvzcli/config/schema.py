@@ -148,6 +148,19 @@ class ControllerPlacement(StrEnum):
     ONBOARD = "onboard"
 
 
+class Autopilot(StrEnum):
+    """Whose arming and flight modes a vehicle imitates ([uav] / [ugv] autopilot; rvzcli.onboard.flight_modes)."""
+
+    GENERIC = "generic"
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+
+
+_AUTOPILOT = ('whose arming and flight modes the vehicle has: "generic" follows every setpoint it accepts, '
+              'armed from the start; "px4" follows them only armed in OFFBOARD, "ardupilot" only armed in '
+              "GUIDED, starting in hold (README: 'Autopilots: PX4 and ArduPilot')")
+
+
 @dataclass(frozen=True, slots=True)
 class Choice(Kind):
     """One of an Enum's values, given as its string; parsed into the Enum member."""
@@ -322,6 +335,7 @@ SCHEMA: tuple[Section, ...] = (
             "constant", check=NON_NEGATIVE, default=Derived("0 (no lag)")),
         Key("drag_coefficient_kg_s", NUMBER, "kg/s", "linear (rotor) drag: the force -c (v - w) on the UAV, v its "
             "velocity, w the wind ([wind])", check=NON_NEGATIVE, default=Derived("0 (no drag)")),
+        Key("autopilot", Choice(Autopilot), "", _AUTOPILOT, default=Derived("generic")),
     ), array=True, table_allowed=True,
        doc="The quadrotor(s). One UAV: a [uav] table; several: [[uav]] entries, one per pair, in pair order."),
     Section("ugv", (
@@ -341,6 +355,7 @@ SCHEMA: tuple[Section, ...] = (
             "step", check=POSITIVE, default=Derived("no limit")),
         Key("max_yaw_rate_rad_s", NUMBER, "rad/s", "actuator limit: eq. (9)'s yaw rate is clipped here",
             check=POSITIVE, default=Derived("no limit")),
+        Key("autopilot", Choice(Autopilot), "", _AUTOPILOT, default=Derived("generic")),
     ), array=True, table_allowed=True,
        doc="The skid-steered ground vehicle(s). One UGV: a [ugv] table; several: [[ugv]] entries."),
     Section("rendezvous", (

@@ -49,6 +49,7 @@ from rvzcli.live.ownership import Owners, describe, source_of
 from rvzcli.live.pacing import Pacing
 from rvzcli.live.services import VehicleServices
 from rvzcli.live.udp import Direction, Framed, Framer, Peer, UdpPort, is_unknown
+from rvzcli.onboard import flight_modes
 from rvzcli.onboard.state import REFUSAL_REASONS, VehicleInts
 
 GOODBYE_REPEATS = 5  # the end-of-run POWEROFF heartbeat is sent this many times, ...
@@ -122,6 +123,38 @@ class TlogIntake:
         return None
 
 
+class EngineFlight:
+    """A px4 / ardupilot engine vehicle's arming and modes, as its live services reach them: each
+    command is carried out by the engine's own rule (rvzcli.onboard.flight_modes) on its row."""
+
+    def __init__(self, run: EngineRun, index: int) -> None:
+        self.run, self.index = run, index
+        home = run.exp.home
+        self.home = (round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7), round(home.altitude_m * 1000))
+
+    def _rows(self) -> tuple[object, object]:
+        w = self.run.world
+        return w.vf[self.index], w.vi[self.index]
+
+    def command(self, command: int, p1: float, p2: float, p3: float, time_s: float) -> int:
+        vf, vi = self._rows()
+        return int(flight_modes.command(vf, vi, time_s, command, p1, p2, p3))
+
+    def set_mode(self, base_mode: int, custom_mode: int, time_s: float) -> int:
+        vf, vi = self._rows()
+        if int(vi[VehicleInts.autopilot]) == flight_modes.PX4:  # main mode << 16 | sub mode << 24
+            return int(flight_modes.set_mode(vf, vi, time_s, base_mode, custom_mode >> 16 & 0xFF, custom_mode >> 24))
+        return int(flight_modes.set_mode(vf, vi, time_s, base_mode, custom_mode, 0))
+
+    @property
+    def landed_state(self) -> int:
+        return int(self.run.world.vi[self.index, VehicleInts.landed_state])
+
+    @property
+    def armable(self) -> bool:
+        return bool(self.run.world.vi[self.index, VehicleInts.prearm_ok])
+
+
 class EngineVehicleLink:
     """One engine vehicle as its live services see it: pymavlink packs their answers, with the
     sequence numbers the engine keeps for the vehicle, so a ground station sees one numbered stream."""
@@ -134,6 +167,8 @@ class EngineVehicleLink:
         self.mav = mavlink2.MAVLink(None, srcSystem=vehicle.system_id, srcComponent=VEHICLE_COMPONENT)
         self._latest: dict[int, bytes] = {}
         self._parser = mavlink2.MAVLink(None)
+        generic = run.world.vi[index, VehicleInts.autopilot] == flight_modes.GENERIC
+        self.flight = None if generic else EngineFlight(run, index)
 
     def pack(self, message: mavlink2.MAVLink_message) -> bytes:
         self.mav.seq = self.run.next_seq(self.index)
@@ -231,7 +266,7 @@ class LiveTransport:
             return
         self.links[source].saw(packet)
         msg_id = message_id(packet)
-        for peer in self.port.peers:
+        for peer in self.port.peers_of(source):
             if services.admit(peer, msg_id, self._now_s):
                 self.port.send(packet, peer)
 
@@ -246,6 +281,8 @@ class LiveTransport:
         for svc in self.services.values():
             if svc.sys_status_due(time_s, self.port.peers):
                 self._send_own(svc.sys_status_packet(self.packets_in, self.malformed))
+            for packet in svc.flight_packets(time_s):
+                self._send_own(packet)
         self._answered = set()
         pending, self._pending = self._pending, []
         self._take_in(pending)
@@ -261,9 +298,9 @@ class LiveTransport:
         self._take_in(self.port.receive(timeout_s))
 
     def _resend(self) -> None:
-        """The tick's telemetry again, to every peer (the same packets: not logged twice)."""
-        for peer in self.port.peers:
-            for packet in self._tick_packets:
+        """The tick's telemetry again, to every peer of its vehicle (the same packets: not logged twice)."""
+        for packet in self._tick_packets:
+            for peer in self.port.peers_of(packet[5] if packet[0] == 0xFD else packet[3]):
                 self.port.send(packet, peer)
 
     def _end_run(self, run: EngineRun, system_id: int, time_s: float) -> None:
@@ -341,7 +378,9 @@ class LiveTransport:
                 self._warn(f"refused setpoints for system {target} from {describe(source)}: the vehicle is "
                            f"commanded by {describe(self.owners.owner[target])} (competing source)")
             return
-        elif allowed and self._obeyed_ms.get(target) == stamp:  # from its owner, as just checked
+        elif allowed and self._obeyed_ms.get(target) == stamp and link is not None and link.flight is None:
+            # from its owner, as just checked (a px4 / ardupilot vehicle ignores time_boot_ms, as PX4 and
+            # ArduPilot do: a stream stamped 0, as many pymavlink scripts send, is a stream)
             self.repeated_setpoints += 1
             self.run.log(packet, self._k)
             return
@@ -371,14 +410,19 @@ class LiveTransport:
             self._deferring = False
         for svc in self.services.values():
             self._farewell(svc.statustext_packet(f"rvz: {text}"))
+            for packet in svc.flight_packets(math.inf):  # a px4 / ardupilot UAV reports its landing
+                self._farewell(packet)
         gi = run.world.gi
         for i in range(GOODBYE_REPEATS):
             if i:
                 self._log_only(self.port.receive(GOODBYE_GAP_S))
             for link in self.links.values():
+                vi = run.world.vi[link.index]
+                autopilot, base, custom, _ = flight_modes.heartbeat_fields(
+                    vi, gi[GlobalInts.vehicle_base_mode], gi[GlobalInts.state_active])
                 self._farewell(link.pack(link.mav.heartbeat_encode(
-                    int(run.world.vi[link.index, VehicleInts.mav_type]), int(gi[GlobalInts.vehicle_autopilot]),
-                    int(gi[GlobalInts.vehicle_base_mode]), 0, mavlink2.MAV_STATE_POWEROFF)))
+                    int(vi[VehicleInts.mav_type]), int(autopilot), int(base), int(custom),
+                    mavlink2.MAV_STATE_POWEROFF)))
 
     def _farewell(self, packet: bytes) -> None:
         """Sent as a vehicle's own packet, and to the peers dropped for silence too (they may be paused)."""
