@@ -36,7 +36,9 @@ def connect(address: tuple[str, int], system: int = JOINT) -> mavutil.mavfile:
     return m
 
 
-def heartbeat_of(m: mavutil.mavfile, system: int, timeout_s: float = 5.0) -> M.MAVLink_heartbeat_message:
+def heartbeat_of(m: mavutil.mavfile, system: int, timeout_s: float = 120.0) -> M.MAVLink_heartbeat_message:
+    """Bounded wide: on a cold numba cache the served engine compiles (tens of seconds on a loaded machine)
+    before its first HEARTBEAT."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
@@ -45,7 +47,7 @@ def heartbeat_of(m: mavutil.mavfile, system: int, timeout_s: float = 5.0) -> M.M
     raise AssertionError(f"no HEARTBEAT from system {system}")
 
 
-def ack_of(m: mavutil.mavfile, command: int, timeout_s: float = 5.0) -> int:
+def ack_of(m: mavutil.mavfile, command: int, timeout_s: float = 30.0) -> int:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         ack = m.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)

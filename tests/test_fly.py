@@ -19,7 +19,7 @@ from rvzcli.live.transport import LiveOptions, Pacing
 from rvzcli.live.udp import Direction, LinkAddress, UdpPort
 from rvzcli.onboard.state import VehicleInts
 
-LOCKSTEP = LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=3.0, connect_timeout_s=20.0)
+LOCKSTEP = LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=3.0, connect_timeout_s=120.0)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +41,7 @@ def fly(exp, address, tmp_path: Path, lines: list[str]) -> Flight:
     try:
         with TlogWriter(tmp_path / "fly.tlog") as tlog:
             flight = Flight(exp, "consensus", {exp.uav.system_id: port, exp.ugv.system_id: port},
-                            FlyOptions(connect_timeout_s=20.0, lost_after_s=5.0), tlog, lines.append)
+                            FlyOptions(connect_timeout_s=120.0, lost_after_s=5.0), tlog, lines.append)
             try:
                 flight.fly()
             finally:
@@ -75,12 +75,12 @@ def test_fly_names_the_refusal_of_a_vehicle_that_will_not_arm(tmp_path, faster_s
     exp = load_experiment(faster_scenario).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4",
                                                     "sim.duration_s": 2.0})
     run = start_run(exp, tmp_path / "served", LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=0.5,
-                                                          connect_timeout_s=20.0))
+                                                          connect_timeout_s=120.0))
     lines: list[str] = []
 
     port = UdpPort(LinkAddress(Direction.OUT, *run.address))
     try:
-        flight = Flight(exp, "consensus", {1: port, 2: port}, FlyOptions(connect_timeout_s=20.0), None,
+        flight = Flight(exp, "consensus", {1: port, 2: port}, FlyOptions(connect_timeout_s=120.0), None,
                         lines.append)
         # the UGV's pre-arm checks fail once the served run has started
         while run.transport.run is None:
@@ -104,11 +104,11 @@ def test_fly_holds_both_vehicles_when_one_leaves_the_geofence(tmp_path, faster_s
     exp = load_experiment(faster_scenario).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4",
                                                     "sim.duration_s": 2.0})
     run = start_run(exp, tmp_path / "served", LiveOptions(Pacing.LOCKSTEP, answer_timeout_s=0.5,
-                                                          connect_timeout_s=20.0))
+                                                          connect_timeout_s=120.0))
     port = UdpPort(LinkAddress(Direction.OUT, *run.address))
     lines: list[str] = []
     try:
-        flight = Flight(exp, "consensus", {1: port, 2: port}, FlyOptions(connect_timeout_s=20.0, geofence_m=1.0),
+        flight = Flight(exp, "consensus", {1: port, 2: port}, FlyOptions(connect_timeout_s=120.0, geofence_m=1.0),
                         None, lines.append)
         with pytest.raises(FlightAborted, match="left the geofence"):
             flight.fly()

@@ -27,7 +27,7 @@ def test_mavsdk_flies_the_consensus_rendezvous_to_a_landing(tmp_path, faster_sce
     exp = load_experiment(faster_scenario).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4"})
     any_port = LinkAddress(Direction.IN, "127.0.0.1", 0)
     ports = VehiclePorts([("uav", 1, any_port), ("ugv", 2, any_port)])
-    transport = LiveTransport(exp, ports, LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=20.0),
+    transport = LiveTransport(exp, ports, LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=120.0),
                               external=True)  # type: ignore[arg-type]
     example = subprocess.Popen(
         [sys.executable, str(EXAMPLE), str(faster_scenario), "--uav", "udpout://{}:{}".format(*ports.local_of(1)),
