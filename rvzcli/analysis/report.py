@@ -9,6 +9,7 @@ from rich.markup import escape
 from rich.table import Table
 from rich.text import Text
 
+from rvzcli.analysis.delay import METHOD, DelayMargin, run_margin
 from rvzcli.analysis.joint_design import JointDesign
 from rvzcli.analysis.poles import PoleInfo, format_pole
 from rvzcli.analysis.stability import BARELY_STABLE_RATE_1_S, LoopStability, Verdict
@@ -57,3 +58,33 @@ def joint_gain_table(design: JointDesign) -> Table:
 
 def verdict_text(loop: LoopStability, margin_1_s: float = BARELY_STABLE_RATE_1_S) -> Text:
     return Text(loop.summary(margin_1_s), style=_VERDICT_STYLE[loop.verdict(margin_1_s)])
+
+
+def delay_margin_table(margins: Sequence[DelayMargin], ideal: Sequence[DelayMargin]) -> Table:
+    """Each loop's round-trip delay margin: of the ideal model, with the UAV's attitude loop, and less
+    half a link tick for the zero-order hold (the run's)."""
+    table = Table(title=escape("delay margins: round trip = [link] downlink_delay_s + uplink_delay_s"),
+                  box=box.SIMPLE_HEAD, header_style="bold")
+    for header in ("loop", "crossing [rad/s]", "ideal model [s]", "with attitude loop [s]", "sampled: the run's [s]"):
+        table.add_column(escape(header), justify="right")
+    for m, i in zip(margins, ideal, strict=True):
+        table.add_row(m.name, f"{m.crossing_rad_s:.4g}", f"{i.margin_s:.4g}", f"{m.margin_s:.4g}",
+                      f"{m.sampled_margin_s:.4g}")
+    table.caption = escape("ideal: the vehicles as exact integrators (eq. 22, 13-14); attitude loop: the UAV's "
+                           "horizontal acceleration lags through [uav] attitude_kp/kd; sampled: less half a "
+                           "link tick (the setpoint held until the next)")
+    return table
+
+
+def delay_margin_lines(margins: Sequence[DelayMargin], round_trip_s: float) -> list[str]:
+    """The run margin of each controller, this file's round trip, and the method."""
+    lines = []
+    for controller in ("consensus", "joint"):
+        m = run_margin(list(margins), controller)
+        lines.append(f"{controller} run: delay margin {m.sampled_margin_s:.4g} s (the {m.name} loop, "
+                     f"the smallest it closes)")
+    smallest = min(m.sampled_margin_s for m in margins)
+    verdict = "within" if round_trip_s < smallest else "beyond"
+    lines.append(f"this file's round trip: {round_trip_s:.4g} s, {verdict} the smallest margin {smallest:.4g} s")
+    lines.append(f"method: {METHOD}")
+    return lines

@@ -89,9 +89,11 @@ def stability_command(
         "--margin", help="Barely stable: the slowest pole's real part lies above minus this, in 1/s.")]
         = BARELY_STABLE_RATE_1_S,
 ) -> None:
-    """Closed-loop poles of every controller's linear model: damping, time constants, stability."""
+    """Closed-loop poles of every controller's linear model: damping, time constants, stability; and the
+    delay margin of every loop (the round-trip link delay it tolerates)."""
     with user_errors():
-        from rvzcli.analysis.report import pole_table, verdict_text
+        from rvzcli.analysis.delay import loop_margins
+        from rvzcli.analysis.report import delay_margin_lines, delay_margin_table, pole_table, verdict_text
         from rvzcli.analysis.stability import stability_report
         from rvzcli.config.experiment import load_experiment
 
@@ -99,10 +101,15 @@ def stability_command(
             raise RvzError(f"--margin must be a finite rate >= 0 in 1/s, got {margin:g}")
         exp = load_experiment(experiment)
         loops = stability_report(exp)
+        margins, ideal = loop_margins(exp), loop_margins(exp, attitude=False)
     for loop in loops:
         console.print(pole_table(f"{loop.name}: {loop.model}", loop.poles))
     for loop in loops:
         console.print(verdict_text(loop, margin), soft_wrap=True)
+    console.print()
+    console.print(delay_margin_table(margins, ideal))
+    for line in delay_margin_lines(margins, exp.link.round_trip_delay_s):
+        console.print(escape(line), soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

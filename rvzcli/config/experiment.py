@@ -26,7 +26,15 @@ from typing import Any, NamedTuple, TypeVar
 
 import tomlkit
 
-from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, ControllerPlacement, Derived, Section
+from rvzcli.config.schema import (
+    SCHEMA,
+    SECTIONS,
+    BadValue,
+    ControllerPlacement,
+    Derived,
+    JitterDistribution,
+    Section,
+)
 from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
@@ -53,6 +61,7 @@ class SimSpec:
     step_s: float
     epoch_unix_s: int
     divergence_distance_m: float
+    seed: int = 0  # the only source of randomness of a run (the link's losses and jitter)
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +74,22 @@ class LinkSpec:
     lost_link_timeout_s: float  # rvz serve: hold after this long without an obeyed setpoint
     lost_link_brake_1_s: float  # rvz serve: the UAV's braking gain k while holding, a = -k v
     controller_placement: ControllerPlacement | None = None  # None or SEPARATE: their own systems; ONBOARD
+    downlink_delay_s: float = 0.0  # vehicle -> controllers
+    uplink_delay_s: float = 0.0  # controllers -> vehicle
+    jitter_s: float = 0.0  # extra delay drawn on [0, jitter_s]
+    jitter_distribution: JitterDistribution = JitterDistribution.UNIFORM
+    loss_probability: float = 0.0  # long-run fraction lost (Gilbert-Elliott)
+    loss_burst_length: float = 1.0  # 1: independent losses
+    reorder: bool = False  # False: each sender's packets arrive in order
+
+    @property
+    def impaired(self) -> bool:
+        """Whether packets can be delayed or lost (all defaults: a perfect link, today's runs)."""
+        return self.round_trip_delay_s > 0 or self.jitter_s > 0 or self.loss_probability > 0
+
+    @property
+    def round_trip_delay_s(self) -> float:
+        return self.downlink_delay_s + self.uplink_delay_s
 
     @property
     def tick_s(self) -> float:

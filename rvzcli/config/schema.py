@@ -141,6 +141,12 @@ class Text(Kind):
         return "string"
 
 
+class JitterDistribution(StrEnum):
+    """How a packet's extra delay is drawn ([link] jitter_distribution)."""
+
+    UNIFORM = "uniform"
+
+
 class ControllerPlacement(StrEnum):
     """Where the controllers run, which decides their MAVLink system ids ([link] controller_placement)."""
 
@@ -259,6 +265,8 @@ SCHEMA: tuple[Section, ...] = (
         Key("epoch_unix_s", Integer(0, 2**40), "s", "Unix time of t = 0: the tlog's time stamps start here"),
         Key("divergence_distance_m", NUMBER, "m", "a vehicle this far from the origin has diverged; the run stops",
             check=POSITIVE),
+        Key("seed", Integer(0, 2**32 - 1), "", "the run's only source of randomness (the link's losses and "
+            "jitter): the same file and seed give the same tlog", default=0),
     ), doc="Simulated time and the integrator."),
     Section("link", (
         Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "
@@ -272,15 +280,33 @@ SCHEMA: tuple[Section, ...] = (
             "this + 3 (p - 1) unless its [[uav]] sets controller_id", paper="Fig. 2"),
         Key("ugv_controller_id", SYSTEM_ID, "", "system id of pair 1's UGV consensus controller; pair p gets "
             "this + 3 (p - 1) unless its [[ugv]] sets controller_id", paper="Fig. 2"),
-        Key("lost_link_timeout_s", NUMBER, "s", "rvz serve: a vehicle holds after this long without an obeyed "
-            "setpoint", check=POSITIVE),
-        Key("lost_link_brake_1_s", NUMBER, "1/s", "rvz serve: while holding, the UAV brakes with a = -k v "
+        Key("lost_link_timeout_s", NUMBER, "s", "a vehicle holds after this long without an obeyed setpoint "
+            "(every mode: rvz serve, or a lossy or delayed [link] below)", check=POSITIVE),
+        Key("lost_link_brake_1_s", NUMBER, "1/s", "while holding, the UAV brakes with a = -k v "
             "(this is k); the UGV stops", check=POSITIVE),
         Key("controller_placement", Choice(ControllerPlacement), "", '"separate": every controller is a MAVLink '
             'system of its own (the ids above); "onboard": each runs on the companion computer of a vehicle it '
             "commands (that vehicle's system id, component 191; the joint one on the UGV), so a link's 255 "
             "system ids carry up to 127 pairs instead of 51", default=Derived("separate")),
-    ), doc="The MAVLink link: rates and the controllers' system ids."),
+        Key("downlink_delay_s", NUMBER, "s", "delay of every packet from a vehicle to the controllers (telemetry); "
+            "delivered at the first plant step ([sim] step_s) at or after it", default=0.0, check=NON_NEGATIVE),
+        Key("uplink_delay_s", NUMBER, "s", "delay of every packet from a controller to the vehicles (setpoints)",
+            default=0.0, check=NON_NEGATIVE),
+        Key("jitter_s", NUMBER, "s", "each packet's delay is the direction's delay plus a draw from "
+            "jitter_distribution on [0, jitter_s]", default=0.0, check=NON_NEGATIVE),
+        Key("jitter_distribution", Choice(JitterDistribution), "", '"uniform": the extra delay is uniform on '
+            "[0, jitter_s]", default=JitterDistribution.UNIFORM),
+        Key("loss_probability", NUMBER, "", "long-run fraction of packets lost, per direction and sender (a "
+            "two-state Gilbert-Elliott chain)", default=0.0,
+            check=Rule("in [0, 1)", lambda v: 0.0 <= v < 1.0)),
+        Key("loss_burst_length", NUMBER, "", "burstiness of the losses: a run of consecutive losses lasts "
+            "loss_burst_length / (1 - loss_probability) packets on average; 1 = independent losses (P(lost | "
+            "previous lost) = 1 - (1 - p) / b, P(lost | previous delivered) = p / b)", default=1.0,
+            check=Rule(">= 1", lambda v: v >= 1.0)),
+        Key("reorder", FLAG, "", "false: each sender's packets arrive in the order sent (a packet waits for the "
+            "one before it); true: each arrives after its own delay, so jitter can reorder them", default=False),
+    ), doc="The MAVLink link: rates, the controllers' system ids, and its delay, jitter and loss "
+       "(all 0 by default: a perfect link)."),
     Section("uav", (
         Key("position_m", VEC3, "m", "start position; z > 0 (above the ground)", paper="p_a0 (Sec. IV-B)"),
         Key("heading_rad", NUMBER, "rad", "initial yaw, counter-clockwise from east; held by the yaw loop",

@@ -32,8 +32,11 @@ class EngineError(RvzError):
     pass
 
 
-def validate(exp: Experiment) -> None:
+def validate(exp: Experiment, transport: Transport | None = None) -> None:
     """Refuse, in one line, values that make a run impossible before it starts."""
+    if transport is not None and exp.link.impaired:
+        raise EngineError(f"{exp.source}: [link] delay, jitter and loss are simulated in-process only; with a "
+                          "live link (--link, rvz serve) the network is the link: set them to 0")
     if exp.link.rate_hz > MAX_RATE_HZ:
         raise EngineError(f"{exp.source}: [link] rate_hz = {exp.link.rate_hz:g}: at most {MAX_RATE_HZ:g} Hz "
                           "(MAVLink's time_boot_ms counts milliseconds, so faster ticks would share a time stamp)")
@@ -106,7 +109,7 @@ def simulate(
     path to a plug-in file), or "external": no controller in the process (the vehicles obey what a
     `transport` brings in). `engine` is accepted for compatibility and ignored: there is one engine.
     """
-    validate(exp)
+    validate(exp, transport)
     plugin = None if str(choice) == EXTERNAL else registry.get(str(choice))
     tick_s = exp.substeps_per_tick * exp.sim.step_s
     n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)

@@ -48,6 +48,48 @@ class VehicleStats:
     held_s: float
 
 
+@dataclass(frozen=True, slots=True)
+class LinkStats:
+    """An impaired link's counters at the end of a run (rvzcli.engine.channel), per direction
+    (downlink: vehicles to controllers; uplink: controllers to vehicles), and per vehicle the age of
+    the setpoint it held (time since the controller sent it, over the plant steps after its first)."""
+
+    sent: tuple[int, int]
+    delivered: tuple[int, int]
+    lost: tuple[int, int]
+    reordered: tuple[int, int]  # delivered after a later packet of the same sender
+    in_flight: int  # sent, neither lost nor delivered when the run ended
+    overflow: int  # dropped because the pool of packets in flight was full (0 unless a bug)
+    setpoint_age_mean_s: tuple[float, ...]  # per vehicle, in vehicle order
+    setpoint_age_max_s: tuple[float, ...]
+
+    def rows(self, vehicles: Sequence[VehicleStats]) -> list[tuple[str, object, str, str]]:
+        """metrics.csv rows (name, value, unit, description)."""
+        from rvzcli.engine.channel import DIRECTIONS
+
+        rows: list[tuple[str, object, str, str]] = []
+        for d, name in enumerate(DIRECTIONS):
+            what = "vehicles to controllers" if d == 0 else "controllers to vehicles"
+            rows += [(f"{name}_sent", self.sent[d], "", f"packets sent, {what}"),
+                     (f"{name}_delivered", self.delivered[d], "", f"packets delivered, {what} (all in run.tlog)"),
+                     (f"{name}_lost", self.lost[d], "", f"packets lost, {what}"),
+                     (f"{name}_reordered", self.reordered[d], "",
+                      f"packets delivered after a later packet of the same sender, {what}")]
+        rows += [("link_in_flight_at_end", self.in_flight, "", "packets still in flight when the run ended"),
+                 ("link_pool_overflow", self.overflow, "", "packets dropped for want of room in flight (0)")]
+        several = len(vehicles) > 2
+        for i, s in enumerate(vehicles):
+            who = s.name if not several else f"{s.name}{s.system_id}"
+            rows += [(f"setpoint_age_mean_s_{who}", self.setpoint_age_mean_s[i], "s",
+                      f"mean age of the setpoint the {who.upper()} held (since its controller sent it)"),
+                     (f"setpoint_age_max_s_{who}", self.setpoint_age_max_s[i], "s",
+                      f"largest age of the setpoint the {who.upper()} held"),
+                     (f"lost_link_holds_{who}", s.holds, "",
+                      f"times the {who.upper()} held after [link] lost_link_timeout_s without a setpoint"),
+                     (f"lost_link_held_s_{who}", s.held_s, "s", "simulated time spent holding")]
+        return rows
+
+
 @dataclass(slots=True)
 class RunResult:
     experiment: Experiment
@@ -59,6 +101,7 @@ class RunResult:
     setpoints_rejected: int
     vehicles: list[VehicleStats] = field(default_factory=list)
     pairs: int = 1
+    link: LinkStats | None = None  # an impaired link's counters (None: a perfect link)
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -82,11 +125,31 @@ def build_result(run: EngineRun, controller: str, termination: Termination, end_
         last = max(landings) if all(t is not None for t in landings) else None  # type: ignore[type-var]
         metrics = RunMetrics(termination, end_s, last, None, *([math.nan] * 10), (), (),
                              collision=_collision(run), pairs=tuple(pairs))
-    metrics.detail = _detail(run, termination, end_s)
+    metrics.detail = _detail(run, termination, end_s, controller)
     stats = vehicle_stats(run)
     return RunResult(
         run.exp, controller, metrics, ArrayRows(_rows(run, len(pairs))), int(w.gi[GlobalInts.packets]),
-        sum(s.accepted for s in stats), sum(sum(s.refused.values()) for s in stats), stats, len(pairs))
+        sum(s.accepted for s in stats), sum(sum(s.refused.values()) for s in stats), stats, len(pairs),
+        link_stats(w))
+
+
+def link_stats(w: World) -> LinkStats | None:
+    """The channel's counters (rvzcli.engine.channel), or None for a perfect link."""
+    from rvzcli.engine.channel import Age, Counters  # numba: this module stays light to import
+
+    c = w.ch.c
+    if c[Counters.active] == 0:
+        return None
+    per = Counters.sent_1 - Counters.sent_0
+
+    def both(first: int) -> tuple[int, int]:
+        return int(c[first]), int(c[first + per])
+
+    age = w.ch.age
+    mean = tuple(float(a[Age.sum_s2] / a[Age.time_s]) if a[Age.time_s] > 0 else math.nan for a in age)
+    largest = tuple(float(a[Age.max_s]) if a[Age.time_s] > 0 else math.nan for a in age)
+    return LinkStats(both(Counters.sent_0), both(Counters.delivered_0), both(Counters.lost_0),
+                     both(Counters.reordered_0), int(c[Counters.queued]), int(c[Counters.overflow]), mean, largest)
 
 
 def _rows(run: EngineRun, pairs: int) -> np.ndarray:
@@ -144,10 +207,25 @@ def _collision(run: EngineRun) -> str | None:
     return f"{who} entered obstacle {int(w.gi[GlobalInts.obstacle]) + 1}"
 
 
-def _detail(run: EngineRun, termination: Termination, end_s: float) -> str | None:
-    if termination in (Termination.UNREPRESENTABLE, Termination.DIVERGED):
-        return f"at t = {end_s:.3f} s"
-    return None
+def _detail(run: EngineRun, termination: Termination, end_s: float, controller: str) -> str | None:
+    where = f"at t = {end_s:.3f} s" if termination in (Termination.UNREPRESENTABLE, Termination.DIVERGED) else None
+    beyond = _beyond_margin(run.exp, controller) if termination is not Termination.LANDED else None
+    return "; ".join(x for x in (where, beyond) if x) or None
+
+
+def _beyond_margin(exp: Experiment, controller: str) -> str | None:
+    """Why a delayed run that did not land may not have: its round trip against the loops' delay
+    margins (rvzcli.analysis.delay), when it exceeds one."""
+    tau = exp.link.round_trip_delay_s
+    if tau <= 0:
+        return None
+    from rvzcli.analysis.delay import loop_margins  # scipy: only for such runs
+
+    beyond = [m for m in loop_margins(exp) if m.name in (controller, "descent") and tau >= m.sampled_margin_s]
+    if not beyond:
+        return None
+    loops = ", ".join(f"{m.name} {m.sampled_margin_s:.4g} s" for m in beyond)
+    return f"the link's round trip {tau:.4g} s is beyond the delay margin of: {loops} (rvz stability)"
 
 
 def vehicle_stats(run: EngineRun) -> list[VehicleStats]:

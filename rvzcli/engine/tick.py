@@ -27,6 +27,8 @@ from rvzcli.control.base import UPDATE_TYPE, Command, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core.frames_compiled import enu_to_geodetic_deg, heading_enu_to_ned
 from rvzcli.core.numerics import hypot2, norm3, round_half_even
+from rvzcli.engine import channel
+from rvzcli.engine.channel import Counters
 from rvzcli.engine.layout import (
     COLLISION,
     DIVERGED,
@@ -77,13 +79,20 @@ def log_packet(w, n: int, stamp: int) -> None:  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, _nrt=False)
-def send(w, header: np.ndarray, table: np.ndarray, sysid: int, compid: int, seq: int, stamp: int) -> int:  # type: ignore[no-untyped-def]
+def send(w, header: np.ndarray, table: np.ndarray, sysid: int, compid: int, seq: int, stamp: int,  # type: ignore[no-untyped-def]
+         stream: int, step: int) -> int:
     """Encode w.values as a packet into w.pkt and log it; its length, or 0 if a value cannot be put on
-    the wire (the run then ends: diverged)."""
+    the wire (the run then ends: diverged). Over an impaired link (rvzcli.engine.channel) the packet of
+    `stream` sent at plant step `step` may be lost (0) or wait in flight: -(its pool slot + 1); it is
+    logged when it is delivered (`deliver_due`)."""
     n = wire.encode(header, table, w.values, sysid, compid, seq, w.pkt)
     if n < 0:
         w.gi[GlobalInts.unrepresentable] = 1
         return 0
+    if w.ch.c[Counters.active] != 0:
+        slot = channel.route(w.ch, w.pkt, n, stream, step)
+        if slot != channel.NOW:
+            return -(slot + 1) if slot >= 0 else 0
     log_packet(w, n, stamp)
     return n
 
@@ -109,9 +118,9 @@ def heartbeat(w, mav_type: int, autopilot: int, base_mode: int) -> None:  # type
 # ------------------------------------------------------------------------------- the vehicles
 
 @njit(cache=True, _nrt=False)
-def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type: ignore[no-untyped-def]
-    """Vehicle v's telemetry of the tick, in NED (N = y, E = x, D = -z): logged, and its
-    LOCAL_POSITION_NED delivered to whoever hears it."""
+def vehicle_report(w, v: int, t: float, beat: bool, stamp: int, step: int) -> None:  # type: ignore[no-untyped-def]
+    """Vehicle v's telemetry of the tick (sent at plant step `step`), in NED (N = y, E = x, D = -z):
+    logged, and its LOCAL_POSITION_NED delivered to whoever hears it (its stream is v)."""
     vi, vf = w.vi[v], w.vf[v]
     sysid, comp = vi[VehicleInts.system_id], w.gi[GlobalInts.vehicle_component]
     ms = time_boot_ms(t)
@@ -123,20 +132,20 @@ def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type
     seqs = w.vi[v]
     if beat:
         heartbeat(w, vi[VehicleInts.mav_type], w.gi[GlobalInts.vehicle_autopilot], w.gi[GlobalInts.vehicle_base_mode])
-        send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
+        send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp, v, step)
     a = w.values
     a[Lpn.time_boot_ms], a[Lpn.x], a[Lpn.y], a[Lpn.z], a[Lpn.vx], a[Lpn.vy], a[Lpn.vz] = \
         ms, py, px, -pz, vy, vx, -vz
-    n = send(w, w.lpn_h, w.lpn_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
+    n = send(w, w.lpn_h, w.lpn_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp, v, step)
     if n > 0:
         deliver_local_position(w, n)
     yaw_ned = heading_enu_to_ned(yaw)
     a[Att.time_boot_ms], a[Att.roll], a[Att.pitch], a[Att.yaw] = ms, roll, -pitch, yaw_ned
     a[Att.rollspeed] = a[Att.pitchspeed] = a[Att.yawspeed] = 0.0
-    send(w, w.att_h, w.att_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)  # read by nobody: not decoded
+    send(w, w.att_h, w.att_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp, v, step)  # read by nobody
     if w.gi[GlobalInts.has_home] != 0:
         global_position(w, ms, px, py, pz, vx, vy, vz, yaw_ned)
-        send(w, w.gpi_h, w.gpi_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
+        send(w, w.gpi_h, w.gpi_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp, v, step)
 
 
 @njit(cache=True, _nrt=False)
@@ -213,18 +222,70 @@ def deliver_setpoint(w, n: int, signature_verdict: int) -> int:  # type: ignore[
     return v
 
 
+@njit(cache=True, _nrt=False)
+def link_step(w, step: int, t: float, dt: float) -> None:  # type: ignore[no-untyped-def]
+    """An impaired link after plant step `step` (ending at t, dt long): the age of the setpoint each
+    vehicle held over the step, then every packet due by now is delivered."""
+    vi, ch, live = w.vi, w.ch, w.live
+    for v in range(vi.shape[0]):
+        last = vi[v, VehicleInts.last_setpoint_ms]
+        if live[v] and last >= 0:
+            channel.note_age(ch, v, t - 0.5 * dt - last / 1000.0, t - last / 1000.0, dt)
+    deliver_due(w, step)
+
+
+@njit(cache=True, _nrt=False)
+def deliver_due(w, step: int) -> None:  # type: ignore[no-untyped-def]
+    """The packets in flight due by plant step `step`, in order of arrival: each is logged at its
+    arrival and read as it would have been at once (telemetry into the listeners' `known`, a setpoint
+    checked and obeyed by its vehicle, which then holds the command's parts for the metrics)."""
+    ch, pkt, dt = w.ch, w.pkt, w.g[Globals.step_s]
+    while True:
+        due = channel.due_step(ch)
+        if due < 0 or due > step:
+            return
+        slot = channel.pop(ch)
+        row, data = ch.slots[slot], ch.bytes[slot]
+        n, target = row[channel.Slot.length], row[channel.Slot.target]
+        for i in range(n):
+            pkt[i] = data[i]
+        channel.delivered(ch, row[channel.Slot.stream], row[channel.Slot.number])
+        log_packet(w, n, tlog_stamp(w, due * dt))
+        message = wire.message_id(pkt, n)
+        if message == w.lpn_h[0]:
+            deliver_local_position(w, n)
+        elif message == w.spt_h[0]:
+            deliver_setpoint(w, n, 0)
+            if target >= 0:
+                hold_parts(w, target, ch.parts[slot])
+                terms = w.terms[target]
+                terms[0], terms[1], terms[2], terms[3] = effort_terms(w.vf[target], w.vi[target])
+        channel.release(ch, slot)
+
+
+@njit(cache=True, _nrt=False)
+def hold_parts(w, v: int, parts: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """Vehicle v now holds the command whose parts (`Command`: own term, virtual force) are `parts`."""
+    vf = w.vf[v]
+    for i in range(3):
+        vf[FB + i], vf[OA + i] = parts[i], parts[3 + i]
+    w.vi[v, VehicleInts.commanded] = 1
+
+
 # ---------------------------------------------------------------------------- the controllers
 
 @njit(cache=True, _nrt=False)
-def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> None:  # type: ignore[no-untyped-def]
+def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int, step: int) -> None:  # type: ignore[no-untyped-def]
     """Controller c's packets of the tick: HEARTBEAT (when due), a setpoint per command in w.out[c]
     (its own term plus the virtual force, in NED), the descent's STATUSTEXT once; each setpoint is
-    delivered to its vehicle, and the vehicle keeps the command's parts for the metrics."""
+    delivered to its vehicle, and the vehicle keeps the command's parts for the metrics (over an
+    impaired link, when it arrives: the parts travel with it). Its stream is vehicles + c."""
+    stream = w.vi.shape[0] + c
     ci = w.ci[c]
     sysid, comp = ci[ControllerInts.system_id], ci[ControllerInts.component]
     if beat:
         heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0)
-        send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
+        send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp, stream, step)
     ms = time_boot_ms(t)
     targets, outs = w.targets[c], w.out[c]
     for j in range(count):
@@ -234,9 +295,13 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
         north = out[Command.feedback_y] + out[Command.avoidance_y]
         up = out[Command.feedback_z] + out[Command.avoidance_z]
         setpoint_values(w, ms, v, north, east, -up)
-        n = send(w, w.spt_h, w.spt_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
+        n = send(w, w.spt_h, w.spt_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp, stream, step)
         if n > 0:
             deliver_setpoint(w, n, 0)
+            if w.ch.c[Counters.active] != 0:
+                hold_parts(w, v, out)
+        elif n < 0:
+            channel.travel_with(w.ch, -n - 1, v, out)
     if ci[ControllerInts.descends] != 0 and ci[ControllerInts.announced] == 0 \
             and not math.isnan(w.memory[c, Memory.started_s]):
         ci[ControllerInts.announced] = 1
@@ -245,9 +310,11 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
         for i in range(50):
             a[Text.text + i] = w.text[i] if i < w.gi[GlobalInts.text_length] else 0
         a[Text.id] = a[Text.chunk_seq] = 0
-        send(w, w.st_h, w.st_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)  # read by nobody
-    vfs, vis = w.vf, w.vi
+        send(w, w.st_h, w.st_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp, stream, step)  # read by nobody
+    vfs, vis, active = w.vf, w.vi, w.ch.c[Counters.active] != 0
     for j in range(count):
+        if active:
+            continue  # the parts reach the vehicle with its setpoint (channel.travel_with, deliver_due)
         vf = vfs[targets[j]]
         for i in range(3):
             vf[FB + i] = outs[j, Command.feedback_x + i]
@@ -276,8 +343,10 @@ def setpoint_values(w, ms: int, v: int, north: float, east: float, down: float) 
 def room_for_tick(w) -> bool:  # type: ignore[no-untyped-def]
     """Whether the rows buffer and (when logging) the tlog buffer can hold one more tick; the tlog
     buffer holds a call's ticks at the most a tick can write (rvzcli.engine.world)."""
-    gi, pairs = w.gi, w.pi.shape[0]
+    gi, pairs, c = w.gi, w.pi.shape[0], w.ch.c
     per_tick = w.tbuf.shape[0] // max(1, w.rows.shape[0] // max(1, pairs))
+    if c[Counters.active] != 0:  # the tick's own packets and every packet in flight
+        per_tick = c[Counters.tick_bytes] + c[Counters.queued] * (8 + w.ch.bytes.shape[1])
     return gi[GlobalInts.rows] + pairs <= w.rows.shape[0] and \
         (gi[GlobalInts.write_tlog] == 0 or gi[GlobalInts.tlog_bytes] + per_tick <= w.tbuf.shape[0])
 
@@ -293,15 +362,17 @@ def begin_tick(w, k: int) -> None:  # type: ignore[no-untyped-def]
     t = tick_time(w, k)
     beat = k % w.gi[GlobalInts.heartbeat_every] == 0
     stamp = tlog_stamp(w, t)
+    step = k * w.gi[GlobalInts.substeps]
     for v in range(w.vi.shape[0]):
-        vehicle_report(w, v, t, beat, stamp)
+        vehicle_report(w, v, t, beat, stamp, step)
 
 
 @njit(cache=True, _nrt=False)
 def send_commands(w, c: int, k: int, count: int) -> None:  # type: ignore[no-untyped-def]
     """Controller c's turn once its update has written `count` commands into w.out[c]."""
     t = tick_time(w, k)
-    controller_send(w, c, t, k % w.gi[GlobalInts.heartbeat_every] == 0, tlog_stamp(w, t), count)
+    controller_send(w, c, t, k % w.gi[GlobalInts.heartbeat_every] == 0, tlog_stamp(w, t), count,
+                    k * w.gi[GlobalInts.substeps])
 
 
 @njit(cache=True, _nrt=False)
@@ -343,6 +414,8 @@ def command_parts(vf: np.ndarray, vi: np.ndarray) -> tuple:
         if vi[VehicleInts.has_setpoint] == 0 and vi[VehicleInts.holding] == 0:
             return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         return (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
+    if vi[VehicleInts.holding] != 0:  # the lost-link hold: no controller's command is applied
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     return (vf[FB], vf[FB + 1], vf[FB + 2], vf[OA], vf[OA + 1], vf[OA + 2])
 
 
@@ -371,6 +444,8 @@ def effort_terms(vf: np.ndarray, vi: np.ndarray) -> tuple:
     fb0, fb1, _, oa0, oa1, _ = command_parts(vf, vi)
     if vi[VehicleInts.external] != 0 and vi[VehicleInts.has_setpoint] + vi[VehicleInts.holding] > 0:
         return fb0, fb1, vf[SP], vf[SP + 1]  # what crossed the wire (or the hold)
+    if vi[VehicleInts.holding] != 0:
+        return fb0, fb1, vf[SP], vf[SP + 1]  # the hold's command (own term 0)
     return fb0, fb1, fb0 + oa0, fb1 + oa1
 
 
@@ -395,6 +470,8 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
         code = check_termination(w, t)
         if code != RUNNING:
             return code
+        if w.ch.c[Counters.active] != 0:
+            link_step(w, k * w.gi[GlobalInts.substeps] + j + 1, t, dt)
     for v in range(n):
         if live[v] and vi[v, VehicleInts.kind] != KIND_UAV:
             ugv_autopilot.note_velocity(vf[v], vf[v, SP:SP + 3], vp[v])

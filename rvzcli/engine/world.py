@@ -17,6 +17,7 @@ from rvzcli.control.descent import Memory
 from rvzcli.core import frames
 from rvzcli.core.world import Clearance
 from rvzcli.engine import messages as msg
+from rvzcli.engine.channel import DOWNLINK, UPLINK, build_channel, capacity, sample_channel
 from rvzcli.engine.layout import (
     CONTROLLER_INTS,
     GLOBAL_INTS,
@@ -54,6 +55,7 @@ World = namedtuple("World", [
     "pi", "pf", "g", "gi", "plane", "text",
     "tbuf", "rows", "pkt", "values", "live", "terms",
     "hb_h", "hb_t", "lpn_h", "lpn_t", "att_h", "att_t", "gpi_h", "gpi_t", "spt_h", "spt_t", "st_h", "st_t",
+    "ch",
 ])
 """The engine's arrays (layouts in rvzcli.engine.layout). Per vehicle: vf / vi / vp (state and
 bookkeeping, parameters), minc (least clearance per obstacle with one pair; with several, to any
@@ -62,7 +64,8 @@ heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, m
 whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
 pkt and values (a packet and its values), live and terms (per vehicle, for advance); the wire layouts
-of the six messages (header, table). The compiled tick allocates nothing: every array is here."""
+of the six messages (header, table); ch, the link's delay and loss with its packets in flight
+(rvzcli.engine.channel.Channel). The compiled tick allocates nothing: every array is here."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,7 +116,10 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     gi[GlobalInts.write_tlog] = int(write_tlog)
     n_ctrl = ci.shape[0]
     per_tick = 4 * n + n_ctrl * (2 + MAX_SLOTS)  # packets a tick can make at most
-    tbuf = np.zeros(max(1, ticks_per_call * per_tick * (8 + msg.MAX_PACKET) if write_tlog else 1), np.uint8)
+    record = 8 + msg.MAX_PACKET
+    in_flight = capacity(exp, per_tick) if exp.link.impaired else 0  # a tick may also deliver these
+    tbuf = np.zeros(max(1, (ticks_per_call * per_tick + in_flight) * record if write_tlog else 1), np.uint8)
+    streams = np.array([DOWNLINK] * n + [UPLINK] * n_ctrl, np.int64)  # a stream per sender
     order = np.argsort(obstacles[:, 0], kind="stable").astype(np.int64) if len(exp.obstacles) else np.zeros(0, np.int64)
     columns = max(1, len(exp.obstacles)) if len(pairs) == 1 else 1  # several pairs: to any obstacle
     world = World(
@@ -125,6 +131,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)),
         *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
                       msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),
+        build_channel(exp, streams, per_tick, n, record),
     )
     return world, vehicles
 
@@ -259,4 +266,4 @@ def sample_world() -> World:
     i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
     u1 = np.zeros(0, np.uint8)
     return World(f2, i2, f2, f2, f2, i1, f1, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
-                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, *([i1, i2] * 6))
+                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, *([i1, i2] * 6), sample_channel())

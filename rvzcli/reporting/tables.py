@@ -40,6 +40,8 @@ def run_summary(result: RunResult, run_dir: Path | None) -> Table:
     table.add_column("unit")
     style = "green" if m.termination is Termination.LANDED else "red"
     table.add_row("outcome", Text(m.termination.value, style=style), "")
+    if m.detail:
+        table.add_row("why", escape(m.detail), "")
     if m.collision:
         table.add_row("collision", m.collision, "")
     if m.pairs:  # several pairs: the run's landing time (the last UAV's), then a line per pair
@@ -72,6 +74,15 @@ def run_summary(result: RunResult, run_dir: Path | None) -> Table:
                       f"{ca:.3f} / {cg:.3f}", "m")
     table.add_row("MAVLink packets (setpoints obeyed / refused)",
                   f"{result.packets} ({result.setpoints_accepted} / {result.setpoints_rejected})", "")
+    if result.link is not None:
+        li = result.link
+        for d, name in enumerate(("downlink", "uplink")):
+            table.add_row(f"{name}: sent / delivered / lost / reordered",
+                          f"{li.sent[d]} / {li.delivered[d]} / {li.lost[d]} / {li.reordered[d]}", "")
+        table.add_row("setpoint age UGV, UAV: mean / max",
+                      f"{li.setpoint_age_mean_s[-1]:.3f} / {li.setpoint_age_max_s[-1]:.3f}, "
+                      f"{li.setpoint_age_mean_s[0]:.3f} / {li.setpoint_age_max_s[0]:.3f}", "s")
+        table.add_row("lost-link holds UGV, UAV", f"{result.vehicles[-1].holds}, {result.vehicles[0].holds}", "")
     if run_dir is not None:
         table.caption = escape(f"written to {run_dir}")
     return table

@@ -26,7 +26,8 @@ METRICS_FILE = "metrics.csv"
 TIMESERIES_FILE = "timeseries.csv"
 METRICS_COLUMNS = ("metric", "value", "unit", "description")
 # metrics whose values are text even when they look like numbers (link_peer_systems "100")
-TEXT_METRICS = frozenset({"experiment", "controller", "termination", "link", "link_pacing", "link_peer_systems"})
+TEXT_METRICS = frozenset({"experiment", "controller", "termination", "link", "link_pacing", "link_peer_systems",
+                          "termination_detail"})
 
 MetricRow = tuple[str, object, str, str]
 """(metric, value, unit, description): one row of metrics.csv."""
@@ -56,6 +57,10 @@ def metric_rows(result: RunResult, extra_rows: Sequence[MetricRow] = ()) -> list
         ("packets", result.packets, "", "MAVLink packets that crossed the link (all in run.tlog)"),
         ("setpoints_accepted", result.setpoints_accepted, "", "setpoints the vehicles obeyed"),
         ("setpoints_rejected", result.setpoints_rejected, "", "setpoints the vehicles refused"),
+        *(result.link.rows(result.vehicles) if result.link is not None else ()),
+        *((("termination_detail", result.metrics.detail or "", "",
+            "why the run ended as it did, where the termination alone does not say"),)
+          if result.link is not None else ()),
         *extra_rows,
     ]
 
