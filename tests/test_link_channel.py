@@ -9,6 +9,7 @@ engine's behaviour, not a second engine.
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 from collections import defaultdict
@@ -99,7 +100,7 @@ def test_a_perfect_link_routed_through_the_channel_changes_nothing(tmp_path):
 @pytest.mark.parametrize("burst", [1.0, 4.0])
 def test_seeded_loss_loses_exactly_the_packets_the_draws_say(tmp_path, burst):
     p, seed = 0.3, 12345
-    exp, result, recs = run(tmp_path, "joint", {"sim.duration_s": 60.0, "sim.seed": seed,
+    _, result, recs = run(tmp_path, "joint", {"sim.duration_s": 60.0, "sim.seed": seed,
                                                 "link.loss_probability": p, "link.loss_burst_length": burst})
     streams = {(1, 1): 0, (2, 1): 1, (100, 191): 2}  # UAV, UGV (downlink), the joint controller (uplink)
     seqs: dict[int, list[int]] = defaultdict(list)
@@ -108,7 +109,7 @@ def test_seeded_loss_loses_exactly_the_packets_the_draws_say(tmp_path, burst):
     losses = [0, 0]
     for stream, seen in seqs.items():
         pattern = [True] * seen[0] + [False]  # a sender's sequence numbers start at 0
-        for a, b in zip(seen, seen[1:], strict=False):
+        for a, b in itertools.pairwise(seen):
             pattern += [True] * ((b - a - 1) % 256) + [False]
         assert pattern == lost_pattern(seed, stream, len(pattern), p, burst), stream
         losses[0 if stream < 2 else 1] += sum(pattern)
@@ -151,7 +152,7 @@ def test_jitter_stays_within_its_bounds_and_order_is_kept_unless_reordering(tmp_
         base = delay_s if system in (1, 2) else 0.05
         assert all(base - 1e-5 <= d <= base + jitter_s + step + 1e-5 for d, _ in delays), system
     for seqs in _per_sender_seqs(recs).values():
-        out_of_order += sum((b - a) % 256 > 128 for a, b in zip(seqs, seqs[1:], strict=False))
+        out_of_order += sum((b - a) % 256 > 128 for a, b in itertools.pairwise(seqs))
     if reorder:
         assert out_of_order > 0 and sum(result.link.reordered) > 0
         refused = {s.name: s.refused["out of order"] for s in result.vehicles}
@@ -159,7 +160,7 @@ def test_jitter_stays_within_its_bounds_and_order_is_kept_unless_reordering(tmp_
     else:
         assert out_of_order == 0 and result.link.reordered == (0, 0)
         assert all((b - a) % 256 == 1 for seqs in _per_sender_seqs(recs).values()
-                   for a, b in zip(seqs, seqs[1:], strict=False))  # nothing lost: every seq in turn
+                   for a, b in itertools.pairwise(seqs))  # nothing lost: every seq in turn
     assert result.link.lost == (0, 0)
 
 
@@ -259,7 +260,7 @@ def test_an_impaired_link_gives_the_same_bytes_uncompiled_and_for_the_same_seed(
     import sys
 
     _, first, _ = run(tmp_path, "consensus", IMPAIRED, "first")
-    _, again, _ = run(tmp_path, "consensus", IMPAIRED, "again")
+    run(tmp_path, "consensus", IMPAIRED, "again")
     compiled = hashlib.sha256((tmp_path / "first.tlog").read_bytes()).hexdigest()
     assert hashlib.sha256((tmp_path / "again.tlog").read_bytes()).hexdigest() == compiled
     _, other, _ = run(tmp_path, "consensus", {**IMPAIRED, "sim.seed": 4}, "other")

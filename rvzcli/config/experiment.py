@@ -571,6 +571,8 @@ def _table_of(exp: Experiment, declared: Section, spec: Any) -> dict[str, Any]:
         value = getattr(spec, key.name)
         if isinstance(key.default, Derived) and value == _derived_default(exp, declared.name, key.name):
             continue
+        if key.omit_default and value == key.default:
+            continue
         table[key.name] = key.kind.to_toml(value)
     return table
 

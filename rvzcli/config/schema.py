@@ -202,6 +202,7 @@ class Key:
     paper: str = ""  # the paper's symbol and equation, if it has one
     default: Any = REQUIRED  # REQUIRED, a value (as parsed), or Derived(...)
     check: Rule | None = None
+    omit_default: bool = False  # a resolved file leaves it out at its default (a later key: files stay as they were)
 
     @property
     def required(self) -> bool:
@@ -266,7 +267,7 @@ SCHEMA: tuple[Section, ...] = (
         Key("divergence_distance_m", NUMBER, "m", "a vehicle this far from the origin has diverged; the run stops",
             check=POSITIVE),
         Key("seed", Integer(0, 2**32 - 1), "", "the run's only source of randomness (the link's losses and "
-            "jitter): the same file and seed give the same tlog", default=0),
+            "jitter): the same file and seed give the same tlog", default=0, omit_default=True),
     ), doc="Simulated time and the integrator."),
     Section("link", (
         Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "
@@ -289,22 +290,24 @@ SCHEMA: tuple[Section, ...] = (
             "commands (that vehicle's system id, component 191; the joint one on the UGV), so a link's 255 "
             "system ids carry up to 127 pairs instead of 51", default=Derived("separate")),
         Key("downlink_delay_s", NUMBER, "s", "delay of every packet from a vehicle to the controllers (telemetry); "
-            "delivered at the first plant step ([sim] step_s) at or after it", default=0.0, check=NON_NEGATIVE),
+            "delivered at the first plant step ([sim] step_s) at or after it", default=0.0, check=NON_NEGATIVE,
+            omit_default=True),
         Key("uplink_delay_s", NUMBER, "s", "delay of every packet from a controller to the vehicles (setpoints)",
-            default=0.0, check=NON_NEGATIVE),
+            default=0.0, check=NON_NEGATIVE, omit_default=True),
         Key("jitter_s", NUMBER, "s", "each packet's delay is the direction's delay plus a draw from "
-            "jitter_distribution on [0, jitter_s]", default=0.0, check=NON_NEGATIVE),
+            "jitter_distribution on [0, jitter_s]", default=0.0, check=NON_NEGATIVE, omit_default=True),
         Key("jitter_distribution", Choice(JitterDistribution), "", '"uniform": the extra delay is uniform on '
-            "[0, jitter_s]", default=JitterDistribution.UNIFORM),
+            "[0, jitter_s]", default=JitterDistribution.UNIFORM, omit_default=True),
         Key("loss_probability", NUMBER, "", "long-run fraction of packets lost, per direction and sender (a "
             "two-state Gilbert-Elliott chain)", default=0.0,
-            check=Rule("in [0, 1)", lambda v: 0.0 <= v < 1.0)),
+            check=Rule("in [0, 1)", lambda v: 0.0 <= v < 1.0), omit_default=True),
         Key("loss_burst_length", NUMBER, "", "burstiness of the losses: a run of consecutive losses lasts "
             "loss_burst_length / (1 - loss_probability) packets on average; 1 = independent losses (P(lost | "
             "previous lost) = 1 - (1 - p) / b, P(lost | previous delivered) = p / b)", default=1.0,
-            check=Rule(">= 1", lambda v: v >= 1.0)),
+            check=Rule(">= 1", lambda v: v >= 1.0), omit_default=True),
         Key("reorder", FLAG, "", "false: each sender's packets arrive in the order sent (a packet waits for the "
-            "one before it); true: each arrives after its own delay, so jitter can reorder them", default=False),
+            "one before it); true: each arrives after its own delay, so jitter can reorder them", default=False,
+            omit_default=True),
     ), doc="The MAVLink link: rates, the controllers' system ids, and its delay, jitter and loss "
        "(all 0 by default: a perfect link)."),
     Section("uav", (
