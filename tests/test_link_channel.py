@@ -215,22 +215,32 @@ def test_the_margins_agree_with_the_exact_sampled_model():
             assert delay.sampled_radius(loop, tick, d) < 1.0 <= delay.sampled_radius(loop, tick, d + 1), loop.name
 
 
-@pytest.mark.parametrize("controller", ["consensus", "joint"])
-def test_runs_land_at_0_9_of_the_predicted_margin_and_not_at_1_1(tmp_path, controller):
+@pytest.mark.parametrize(("controller", "gains", "limiting"), [
+    ("consensus", {}, "descent"),  # consensus 3.24 s is barely above: at 1.1 x both loops are beyond
+    ("joint", {}, "joint"),
+    ("consensus", {"descent.kp": 0.08, "descent.kd": 0.96}, "descent"),  # the descent alone (1.53 s)
+])
+def test_runs_land_at_0_9_of_the_predicted_margin_and_not_at_1_1(tmp_path, controller, gains, limiting):
     """Scenario 1's gains without its obstacles (the linear models neglect them; with them, the delayed
     virtual force lets the UGV hit obstacle 1 far below the margin): the round trip split evenly."""
-    exp = load_experiment(SCENARIO1).without_obstacles()
-    margin = delay.run_margin(delay.loop_margins(exp), controller).sampled_margin_s
+    exp = load_experiment(SCENARIO1).without_obstacles().replace(gains)
+    margins = delay.loop_margins(exp)
+    margin = delay.run_margin(margins, controller)
+    assert margin.name == limiting
     outcomes = {}
     for factor in (0.9, 1.1):
-        tau = factor * margin
-        result = simulate(exp.replace({"link.downlink_delay_s": tau / 2, "link.uplink_delay_s": tau / 2}), controller)
-        outcomes[factor] = result.metrics
-    assert outcomes[0.9].termination is Termination.LANDED
-    late = outcomes[1.1]
+        tau = factor * margin.sampled_margin_s
+        outcomes[factor] = simulate(exp.replace({"link.downlink_delay_s": tau / 2, "link.uplink_delay_s": tau / 2}),
+                                    controller)
+    assert outcomes[0.9].metrics.termination is Termination.LANDED
+    late = outcomes[1.1].metrics
     assert late.termination is not Termination.LANDED
-    assert late.detail is not None and f"{controller} " in late.detail and "beyond the delay margin" in late.detail
-    assert late.final_separation_m > 1.0  # the horizontal loop oscillates with a growing amplitude
+    assert late.detail is not None and f"{limiting} " in late.detail and "beyond the delay margin" in late.detail
+    if limiting == "descent" and gains:  # the horizontal loop is stable: the UAV's altitude swings ever wider
+        z = [row[3] for row in outcomes[1.1].timeseries if row[0] > late.end_time_s - 100.0]
+        assert max(z) - min(z) > 2 * (exp.uav.position_m[2] - exp.rendezvous.landing_altitude_m)
+    else:  # the horizontal loop oscillates with a growing amplitude
+        assert late.final_separation_m > 1.0
 
 
 def test_reorder_alone_or_zero_keys_switch_nothing_on():
