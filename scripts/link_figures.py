@@ -93,18 +93,25 @@ def loss_figure(path: Path, target: Path) -> None:
     table = pd.read_csv(path)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
     styles = {1.0: "-", 3.0: "--", 10.0: ":"}
+    failed_y = 330.0  # runs that did not land are drawn as x at the top
     for (controller, burst), rows in table.groupby(["controller", "link.loss_burst_length"]):
-        rows = rows.groupby("link.loss_probability")
         colour, style = COLOURS[str(controller)], styles[float(burst)]
-        landing = rows["landing_time_s"].median()
-        effort = (rows["effort_ugv_total"].median() + rows["effort_uav_total"].median())
-        top.plot(landing.index, landing.values, style + "o", color=colour, ms=3,
-                 label=f"{controller}, burst length {burst:g}")
-        bottom.plot(effort.index, effort.values, style + "o", color=colour, ms=3)
-    top.set_ylabel("landing time [s], median of 3 seeds")
+        landed = rows[rows["termination"] == "landed"]
+        by_p = landed.groupby("link.loss_probability")
+        landing = by_p["landing_time_s"].median()
+        effort = (landed["effort_ugv_total"] + landed["effort_uav_total"]).groupby(landed["link.loss_probability"])
+        top.plot(landing.index, landing.values, style, color=colour, label=f"{controller}, burst length {burst:g}")
+        top.plot(landed["link.loss_probability"], landed["landing_time_s"], ".", color=colour, ms=3)
+        failed = rows[rows["termination"] != "landed"]
+        top.plot(failed["link.loss_probability"], [failed_y] * len(failed), "x", color=colour, ms=6)
+        bottom.semilogy(effort.median().index, effort.median().values, style + "o", color=colour, ms=3)
+    top.axhline(failed_y, color="grey", lw=0.5)
+    top.annotate("x: a seed that did not land (collision or time limit)", (0.3, failed_y - 12), fontsize=8)
+    top.set_ylabel("landing time [s]\n(dots: 3 seeds; line: median)")
     bottom.set_ylabel("effort UGV + UAV, applied (eq. 24)")
+    bottom.set_ylabel("effort UGV + UAV, applied\n(eq. 24; median of the landed)")
     bottom.set_xlabel("loss probability (each direction, each sender)")
-    top.legend(fontsize=8, loc="upper left")
+    top.legend(fontsize=8, loc="center left")
     top.set_title("Scenario 1: landing and effort against packet loss (Gilbert-Elliott)")
     fig.tight_layout()
     fig.savefig(target, dpi=110)

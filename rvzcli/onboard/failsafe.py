@@ -2,7 +2,9 @@
 obeyed setpoint it holds, the UAV braking to a hover (virtual acceleration -k v, k =
 `[link] lost_link_brake_1_s`, recomputed from its own state every link tick) and the UGV stopping
 (zero velocity). The first setpoint obeyed again ends the hold. It acts in every mode; an in-process
-controller answers every tick, so there it never fires unless the controller stops commanding.
+controller answers every tick, so over a perfect link it never fires unless the controller stops
+commanding, and over a lossy or delayed one ([link], rvzcli.engine.channel) whenever no setpoint
+arrives for the timeout.
 """
 
 from __future__ import annotations
