@@ -1,9 +1,9 @@
 """An imperfect link ([link] delay, jitter, loss, reorder): the packets a run's tlog holds against the
 channel's rules, and the delay margins of rvz stability against runs and an independent sampled model.
 
-The loss test reimplements only the draw sequence (lowbias32 of seed, stream, packet number and
-purpose, and the two-state chain on it), in plain Python integers, and reads which packets were lost
-from the gaps in each sender's MAVLink sequence numbers in run.tlog: an independent reading of the
+The loss test reimplements only the draw sequence (rvzcli.core.rng's hash of a sender's key, the
+packet's number and the slot, and the two-state chain on it), in plain Python integers, and reads
+which packets were lost from the gaps in each sender's MAVLink sequence numbers in run.tlog: an independent reading of the
 engine's behaviour, not a second engine.
 """
 
@@ -56,29 +56,45 @@ def run(tmp_path: Path, controller: str, overrides: dict, name: str = "run"):  #
 
 
 # ------------------------------------------------------------------ the draws, reimplemented
+# rvzcli.core.rng's sequence in plain Python integers (lowbias32, a word of (key, counter, slot), a
+# uniform of two words, a stream's key from the seed), and the link's use of it: stream key
+# stream_key(seed, 1_000_000 + sender), counter = the packet's number, slot 0 = the loss draw.
+
+M32 = 0xFFFFFFFF
+
 
 def lowbias32(x: int) -> int:
-    x &= 0xFFFFFFFF
+    x &= M32
     x ^= x >> 16
-    x = (x * 0x7FEB352D) & 0xFFFFFFFF
+    x = (x * 0x7FEB352D) & M32
     x ^= x >> 15
-    x = (x * 0x846CA68B) & 0xFFFFFFFF
+    x = (x * 0x846CA68B) & M32
     return x ^ (x >> 16)
 
 
-def draw(seed: int, stream: int, number: int, purpose: int) -> float:
-    h = lowbias32(seed)
-    for word in (stream, number, purpose):
-        h = lowbias32(h ^ word)
-    return (h + 0.5) / 2**32
+def word(key: int, counter: int, slot: int) -> int:
+    h = lowbias32((counter & M32) ^ (key & M32))
+    h = lowbias32(h ^ ((key >> 32) & M32) ^ ((counter >> 32) & M32))
+    return lowbias32(h ^ lowbias32(slot + 0x632BE5AB))
+
+
+def draw(key: int, counter: int, slot: int) -> float:
+    return ((word(key, counter, 2 * slot) >> 5) * 67108864.0 + (word(key, counter, 2 * slot + 1) >> 6) + 0.5) / 2**53
+
+
+def stream_key(seed: int, stream: int) -> int:
+    low = lowbias32(lowbias32(seed & M32) ^ lowbias32(stream * 2 + 1))
+    high = lowbias32(lowbias32((seed >> 32) & M32) ^ lowbias32(stream * 2 + 2) ^ low)
+    return ((high & 0x3FFFFFFF) << 32) | low
 
 
 def lost_pattern(seed: int, stream: int, count: int, p: float, burst: float) -> list[bool]:
-    """Which of a stream's first `count` packets the Gilbert-Elliott chain loses."""
+    """Which of a sender's first `count` packets the Gilbert-Elliott chain loses."""
+    key = stream_key(seed, 1_000_000 + stream)
     out: list[bool] = []
     for number in range(count):
         chance = p if not out else (1 - (1 - p) / burst if out[-1] else p / burst)
-        out.append(draw(seed, stream, number, 0) < chance)
+        out.append(draw(key, number, 0) < chance)
     return out
 
 
@@ -289,7 +305,7 @@ def test_an_impaired_link_gives_the_same_bytes_uncompiled_and_for_the_same_seed(
     ("link.loss_burst_length", 0.5, "[link] loss_burst_length: must be >= 1, got 0.5"),
     ("link.uplink_delay_s", -0.1, "[link] uplink_delay_s: must be >= 0, got -0.1"),
     ("link.jitter_distribution", "normal", "[link] jitter_distribution: must be one of uniform, got 'normal'"),
-    ("sim.seed", -1, "[sim] seed: must be between 0 and 4294967295, got -1"),
+    ("sim.seed", -1, "[sim] seed: must be between 0 and 4611686018427387904, got -1"),
 ])
 def test_bad_link_values_are_one_line_errors(key, value, message):
     from rvzcli.config.experiment import ExperimentError

@@ -61,7 +61,7 @@ class SimSpec:
     step_s: float
     epoch_unix_s: int
     divergence_distance_m: float
-    seed: int = 0  # the only source of randomness of a run (the link's losses and jitter)
+    seed: int | None = None  # None: 0 (left out of the file)
 
 
 @dataclass(frozen=True, slots=True)

@@ -266,8 +266,8 @@ SCHEMA: tuple[Section, ...] = (
         Key("epoch_unix_s", Integer(0, 2**40), "s", "Unix time of t = 0: the tlog's time stamps start here"),
         Key("divergence_distance_m", NUMBER, "m", "a vehicle this far from the origin has diverged; the run stops",
             check=POSITIVE),
-        Key("seed", Integer(0, 2**32 - 1), "", "the run's only source of randomness (the link's losses and "
-            "jitter): the same file and seed give the same tlog", default=0, omit_default=True),
+        Key("seed", Integer(0, 2**62), "", "seed of every random draw of the run (sensor noise and bias, "
+            "turbulence): the same file and seed give the same tlog", default=Derived("0")),
     ), doc="Simulated time and the integrator."),
     Section("link", (
         Key("rate_hz", NUMBER, "Hz", "telemetry and setpoint rate; 1/rate_hz must be a whole multiple of "

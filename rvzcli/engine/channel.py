@@ -19,10 +19,11 @@ it is impaired, each packet of each sender (its *stream*) is
    order; the delay still stays within [delay, delay + jitter_s] plus the rounding), else delivered
    after its own delay, so packets of a stream overtake each other when the jitter exceeds their spacing.
 
-Random draws are a counter-based hash of (`[sim] seed`, stream, the packet's number in its stream,
-purpose), so a draw does not depend on any other stream or on the order the engine asks for them:
-`uniform` below is the whole generator (32 bits of Chris Wellons' lowbias32 mixed four times,
-computed in int64 without overflow so that it runs the same compiled and as Python).
+Random draws come from the run's one generator, rvzcli.core.rng (counter-based: a pure function of
+a stream's key, a counter and a slot): each sender's stream has the key
+`stream_key([sim] seed, LINK_STREAMS + its index)`, the counter is the packet's number in its
+stream and the slot says what for (LOSS_DRAW, JITTER_DRAW), so a draw depends on no other stream
+and not on the order the engine asks for them.
 
 Packets in flight wait in a preallocated pool ordered by a binary min-heap on (delivery step, send
 order); the compiled tick allocates nothing. The pool holds the most packets that can be in flight
@@ -38,27 +39,28 @@ import numpy as np
 from numba import njit
 
 from rvzcli.config.experiment import Experiment
+from rvzcli.core import rng
 from rvzcli.core.layout import end, layout
 
 DOWNLINK, UPLINK = 0, 1
 DIRECTIONS = ("downlink", "uplink")
-LOSS_DRAW, JITTER_DRAW = 0, 1
+LOSS_DRAW, JITTER_DRAW = 0, 1  # rvzcli.core.rng slots
+LINK_STREAMS = 1_000_000  # rvzcli.core.rng stream numbers of the link's senders: this + sender index
 MASK32 = 0xFFFFFFFF
-UNIFORM_SCALE = 1.0 / 4294967296.0  # 2^-32
 NOW, LOST, FULL = -2, -1, -3  # route(): deliver at once, lost, pool full (else the pool slot)
 
 Params = layout("ChannelParams", [
     "downlink_delay_s", "uplink_delay_s", "jitter_s", "loss_probability", "loss_burst_length", "step_s",
 ])
 Counters = layout("ChannelCounters", [
-    "active", "reorder", "seed", "queued", "order", "overflow",
+    "active", "reorder", "queued", "order", "overflow",
     "tick_bytes",  # tlog bytes a tick's own packets can take at most (rvzcli.engine.tick.room_for_tick)
     "sent_0", "delivered_0", "lost_0", "reordered_0",  # downlink
     "sent_1", "delivered_1", "lost_1", "reordered_1",  # uplink
 ])
 COUNTERS = end(Counters)
 PER_DIRECTION = Counters.sent_1 - Counters.sent_0
-Stream = layout("ChannelStream", ["direction", "sent", "lost_before", "last_due", "newest"])
+Stream = layout("ChannelStream", ["direction", "key", "sent", "lost_before", "last_due", "newest"])
 Slot = layout("ChannelSlot", ["key", "due", "length", "stream", "number", "target"])
 Age = layout("SetpointAge", ["sum_s2", "max_s", "time_s"])  # integral of the age, its largest, time counted
 
@@ -89,10 +91,12 @@ def build_channel(exp: Experiment, streams: np.ndarray, packets_per_tick: int, v
     p[Params.loss_probability], p[Params.loss_burst_length] = li.loss_probability, li.loss_burst_length
     p[Params.step_s] = exp.sim.step_s
     c = np.zeros(COUNTERS, np.int64)
-    c[Counters.active], c[Counters.reorder], c[Counters.seed] = int(li.impaired), int(li.reorder), exp.sim.seed
+    c[Counters.active], c[Counters.reorder] = int(li.impaired), int(li.reorder)
     c[Counters.tick_bytes] = packets_per_tick * record_bytes
     rows = np.zeros((len(streams), len(Stream)), np.int64)
     rows[:, Stream.direction] = streams
+    seed = int(exp.sim.seed or 0)
+    rows[:, Stream.key] = [rng.stream_key(seed, LINK_STREAMS + i) for i in range(len(streams))]
     rows[:, Stream.lost_before] = -1  # the first packet is lost with probability p
     rows[:, Stream.newest] = -1
     size = capacity(exp, packets_per_tick) if li.impaired else 0
@@ -109,33 +113,7 @@ def sample_channel() -> Channel:
     return Channel(f1, i1, i2, i1, i1, i2, np.zeros((0, 0), np.uint8), f2, f2)
 
 
-# ---------------------------------------------------------------------------------- the draws
-
-@njit(cache=True, _nrt=False)
-def mul32(x: int, c: int) -> int:
-    """(x * c) mod 2^32 for 32-bit x and c, in int64 without overflow (16-bit halves)."""
-    return (((((x >> 16) * c) & 0xFFFF) << 16) + (x & 0xFFFF) * c) & MASK32
-
-
-@njit(cache=True, _nrt=False)
-def lowbias32(x: int) -> int:
-    """Chris Wellons' lowbias32 integer hash (hash-prospector), on 32 bits."""
-    x = (x ^ (x >> 16)) & MASK32
-    x = mul32(x, 0x7FEB352D)
-    x ^= x >> 15
-    x = mul32(x, 0x846CA68B)
-    return (x ^ (x >> 16)) & MASK32
-
-
-@njit(cache=True, _nrt=False)
-def uniform(seed: int, stream: int, number: int, purpose: int) -> float:
-    """The draw on (0, 1) for packet `number` (from 0) of `stream` and `purpose` (LOSS_DRAW, JITTER_DRAW)."""
-    h = lowbias32(seed & MASK32)
-    h = lowbias32(h ^ (stream & MASK32))
-    h = lowbias32(h ^ (number & MASK32))
-    h = lowbias32(h ^ (purpose & MASK32))
-    return (h + 0.5) * UNIFORM_SCALE
-
+# ---------------------------------------------------------------------------------- the loss
 
 @njit(cache=True, _nrt=False)
 def loss_probability_now(p: float, burst: float, lost_before: int) -> float:
@@ -217,16 +195,16 @@ def route(ch, pkt: np.ndarray, n: int, stream: int, step: int) -> int:  # type: 
     number = row[Stream.sent]
     row[Stream.sent] = number + 1
     c[Counters.sent_0 + d * PER_DIRECTION] += 1
-    seed = c[Counters.seed]
+    key = row[Stream.key]
     chance = loss_probability_now(p[Params.loss_probability], p[Params.loss_burst_length], row[Stream.lost_before])
-    lost = chance > 0.0 and uniform(seed, stream, number, LOSS_DRAW) < chance
+    lost = chance > 0.0 and rng.uniform(key, number, LOSS_DRAW) < chance
     row[Stream.lost_before] = 1 if lost else 0
     if lost:
         c[Counters.lost_0 + d * PER_DIRECTION] += 1
         return LOST
     delay = p[Params.uplink_delay_s] if d == UPLINK else p[Params.downlink_delay_s]
     if p[Params.jitter_s] > 0.0:
-        delay += p[Params.jitter_s] * uniform(seed, stream, number, JITTER_DRAW)
+        delay += p[Params.jitter_s] * rng.uniform(key, number, JITTER_DRAW)
     due = step + math.ceil(delay / p[Params.step_s] - 1e-9)
     if c[Counters.reorder] == 0 and row[Stream.last_due] > due:
         due = row[Stream.last_due]  # waits for the stream's previous packet
