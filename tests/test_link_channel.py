@@ -3,8 +3,8 @@ channel's rules, and the delay margins of rvz stability against runs and an inde
 
 The loss test reimplements only the draw sequence (rvzcli.core.rng's hash of a sender's key, the
 packet's number and the slot, and the two-state chain on it), in plain Python integers, and reads
-which packets were lost from the gaps in each sender's MAVLink sequence numbers in run.tlog: an independent reading of the
-engine's behaviour, not a second engine.
+which packets were lost from the gaps in each sender's MAVLink sequence numbers in run.tlog: an
+independent reading of the engine's behaviour, not a second engine.
 """
 
 from __future__ import annotations
