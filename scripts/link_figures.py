@@ -103,7 +103,8 @@ def loss_figure(path: Path, target: Path) -> None:
         top.plot(landing.index, landing.values, style, color=colour, label=f"{controller}, burst length {burst:g}")
         top.plot(landed["link.loss_probability"], landed["landing_time_s"], ".", color=colour, ms=3)
         failed = rows[rows["termination"] != "landed"]
-        top.plot(failed["link.loss_probability"], [failed_y] * len(failed), "x", color=colour, ms=6)
+        shift = 0.006 * (list(COLOURS).index(str(controller)) * 2 - 1)  # consensus left, joint right
+        top.plot(failed["link.loss_probability"] + shift, [failed_y] * len(failed), "x", color=colour, ms=6)
         bottom.semilogy(effort.median().index, effort.median().values, style + "o", color=colour, ms=3)
     top.axhline(failed_y, color="grey", lw=0.5)
     top.annotate("x: a seed that did not land (collision or time limit)", (0.3, failed_y - 12), fontsize=8)
