@@ -41,6 +41,7 @@ from numba import njit
 from rvzcli.config.experiment import Experiment
 from rvzcli.core import rng
 from rvzcli.core.layout import end, layout
+from rvzcli.engine.messages import MAX_PACKET
 
 DOWNLINK, UPLINK = 0, 1
 DIRECTIONS = ("downlink", "uplink")
@@ -95,13 +96,12 @@ def build_channel(exp: Experiment, streams: np.ndarray, packets_per_tick: int, v
     c[Counters.tick_bytes] = packets_per_tick * record_bytes
     rows = np.zeros((len(streams), len(Stream)), np.int64)
     rows[:, Stream.direction] = streams
-    seed = int(exp.sim.seed or 0)
-    rows[:, Stream.key] = [rng.stream_key(seed, LINK_STREAMS + i) for i in range(len(streams))]
+    if li.impaired:
+        seed = int(exp.sim.seed or 0)
+        rows[:, Stream.key] = [rng.stream_key(seed, LINK_STREAMS + i) for i in range(len(streams))]
     rows[:, Stream.lost_before] = -1  # the first packet is lost with probability p
     rows[:, Stream.newest] = -1
     size = capacity(exp, packets_per_tick) if li.impaired else 0
-    from rvzcli.engine.messages import MAX_PACKET  # (light, but keeps this module's imports few)
-
     return Channel(p, c, rows, np.zeros(size, np.int64), np.arange(size, dtype=np.int64)[::-1].copy(),
                    np.zeros((size, len(Slot)), np.int64), np.zeros((size, MAX_PACKET), np.uint8),
                    np.zeros((size, 6)), np.zeros((vehicles, len(Age))))
