@@ -259,8 +259,8 @@ SEVERAL_VEHICLE_RULES = {
                           "[uav 2] lands_on: missing key (required when there are several UGVs: 2, 4, 6)"),
     "lands_on no such UGV": ({"uav": {"lands_on": 9}},
                              "[uav 2] lands_on: no UGV has system id 9 (UGV system ids: 2, 4, 6)"),
-    "two UAVs on one UGV": ({"uav": {"lands_on": 2}},
-                            "[uav 2] lands_on: UGV 2 already carries [uav 1]; one UAV per UGV"),
+    "two UAVs on one deck slot": ({"uav": {"lands_on": 2}},
+                                  "[uav 2] deck_slot_m: [uav 1] already lands on UGV 2's deck slot [0.0, 0.0]"),
     "UAV id clash": ({"uav": {"system_id": 1}}, "[uav 2] system_id: system id 1 is already used by [uav 1] system_id"),
     "UGV id clash": ({"ugv": {"system_id": 2}}, "[ugv 2] system_id: system id 2 is already used by [ugv 1] system_id"),
     "UAV starts underground": ({"uav": {"position_m": [105.0, 4.0, -1.0]}},
@@ -287,10 +287,7 @@ def test_several_vehicle_rules_are_one_line_each(case: str):
     assert expected in refused(data)
 
 
-def test_a_ugv_without_a_uav_and_an_empty_array_are_refused():
-    extra = copy.deepcopy(THREE)
-    extra["ugv"].append({**extra["ugv"][2], "system_id": 8, "position_m": [300.0, 1.0]})
-    assert "[ugv 4]: no UAV lands on this UGV (system id 8); every UGV carries exactly one UAV" in refused(extra)
+def test_an_empty_array_and_a_shapeless_section_are_refused():
     empty = copy.deepcopy(THREE)
     empty["uav"] = []
     assert "[[uav]]: must have at least one entry" in refused(empty)
@@ -357,3 +354,44 @@ def test_simulate_flies_several_pairs_and_reports_each(tmp_path: Path):
         assert f"pair{pair}_landing_time_s,159.88" in metrics
     header = (tmp_path / "run" / "timeseries.csv").read_text().splitlines()[0]
     assert header.startswith("time_s,pair,uav_x_m")
+
+
+FLEET_RULES = {
+    "edge to an unknown id": ({"consensus": {"ugv_graph": [[2, 4], [4, 9]]}},
+                              "[consensus] ugv_graph: edge [4, 9] names 9, which is no UGV's system id "
+                              "(UGV system ids: 2, 4, 6)"),
+    "an uninformed UGV alone": ({"ugv": {"knows_rendezvous": False}},
+                                "[ugv 2] knows_rendezvous: UGV 4 is not joined on [consensus] ugv_graph to any UGV "
+                                "that knows p_r"),
+    "an edge to itself": ({"consensus": {"ugv_graph": [[2, 2]]}}, "[consensus] ugv_graph: an edge joins two"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FLEET_RULES))
+def test_fleet_rules_are_one_line_each_naming_the_ids(case: str):
+    changes, expected = FLEET_RULES[case]
+    data = pairs_with(ugv=changes.get("ugv"))
+    data["consensus"].update(changes.get("consensus", {}))
+    message = refused(data)
+    assert expected in message and "\n" not in message
+
+
+def test_an_uninformed_ugv_joined_to_an_informed_one_and_two_slots_on_one_ugv_load():
+    data = pairs_with(ugv={"knows_rendezvous": False})
+    data["consensus"]["ugv_graph"] = [[2, 4]]
+    exp = parse_experiment_data(data)
+    assert [g.knows_rendezvous for g in exp.ugvs] == [True, False, True] and exp.consensus.ugv_graph == ((2, 4),)
+    shared = pairs_with(uav={"lands_on": 2, "deck_slot_m": [0.5, 0.0]})
+    shared["ugv"].pop(1)
+    exp = parse_experiment_data(shared)
+    assert [g.system_id for g in exp.ugv_order] == [2, 6] and exp.uavs[1].deck_slot_m == (0.5, 0.0)
+    assert exp.controller_ids(1).ugv == exp.controller_ids(0).ugv == 102  # the UGV's one controller
+    assert exp.controller_ids(2).ugv == 105
+    assert parse_experiment(to_toml(exp), "again.toml") == exp
+
+
+def test_a_ugv_that_no_uav_lands_on_flies_after_the_others():
+    extra = copy.deepcopy(THREE)
+    extra["ugv"].insert(0, {**extra["ugv"][2], "system_id": 8, "position_m": [300.0, 1.0]})
+    exp = parse_experiment_data(extra)
+    assert [g.system_id for g in exp.ugv_order] == [2, 4, 6, 8] and exp.ugv_controller_id(3) == 111

@@ -86,6 +86,7 @@ class UavSpec:
     yaw_kd_1_s: float
     lands_on: int  # system id of the UGV it lands on (resolved: the only UGV when the file leaves it out)
     controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
+    deck_slot_m: tuple[float, float] = (0.0, 0.0)  # s_i: its landing point's offset from its UGV (paper frame)
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +98,14 @@ class UgvSpec:
     x0_m: float
     rendezvous_point_m: Vec3  # its p_r (resolved: [rendezvous] point_m when the file leaves it out)
     controller_id: int | None = None  # its consensus controller's system id; None: derived (ControllerIds)
+    knows_rendezvous: bool = True  # b_j: its consensus controller knows p_r
+    formation_offset_m: tuple[float, float] = (0.0, 0.0)  # d_j: it meets its UAVs at p_r + d_j
+
+    @property
+    def slot_m(self) -> tuple[float, float]:
+        """Its place at the rendezvous, p_r + d_j (paper frame, x and y)."""
+        return (self.rendezvous_point_m[0] + self.formation_offset_m[0],
+                self.rendezvous_point_m[1] + self.formation_offset_m[1])
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +122,8 @@ class ConsensusSpec:
     k2: float
     k3: float
     k4: float
+    k5: float = 0.03  # fleets: gain on the formation errors to the graph neighbours
+    ugv_graph: tuple[tuple[int, int], ...] = ()  # undirected edges between UGV system ids
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,21 +203,49 @@ class Experiment:
 
     @property
     def pairs(self) -> tuple[tuple[UavSpec, UgvSpec], ...]:
-        """(UAV, the UGV it lands on), in the order of the UAV entries; pair p is index p."""
+        """(UAV, the UGV it lands on), in the order of the UAV entries; pair p is index p. Several
+        UAVs may land on one UGV (it is then in several pairs)."""
         by_id = {g.system_id: g for g in self.ugvs}
         return tuple((u, by_id[u.lands_on]) for u in self.uavs)
 
+    @property
+    def ugv_order(self) -> tuple[UgvSpec, ...]:
+        """The UGVs in the engine's order: those that UAVs land on, in the order of their first UAV,
+        then the others in the file's order (one UAV per UGV: the pairs' order)."""
+        by_id = {g.system_id: g for g in self.ugvs}
+        order = list(dict.fromkeys(u.lands_on for u in self.uavs))
+        order += [g.system_id for g in self.ugvs if g.system_id not in order]
+        return tuple(by_id[i] for i in order)
+
+    @property
+    def is_fleet(self) -> bool:
+        """More than independent pairs: a UGV graph, a UGV with several UAVs or none, vehicles that
+        avoid each other, or a formation offset or deck slot."""
+        return bool(self.consensus.ugv_graph) or len(self.ugvs) != len(self.uavs) \
+            or self.avoidance.vehicle_safe_distance_m > 0 or self.avoidance.vehicle_radius_m > 0 \
+            or any(g.formation_offset_m != (0.0, 0.0) or not g.knows_rendezvous for g in self.ugvs) \
+            or any(u.deck_slot_m != (0.0, 0.0) for u in self.uavs)
+
+    def ugv_controller_id(self, ugv_index: int) -> int:
+        """System id of the consensus controller of the UGV `ugv_index` (from 0) of `ugv_order`:
+        [link] ugv_controller_id + 3 * ugv_index, or the UGV's own `controller_id` (onboard: its id)."""
+        ugv, li = self.ugv_order[ugv_index], self.link
+        if li.controller_placement is ControllerPlacement.ONBOARD:
+            return ugv.system_id
+        return ugv.controller_id if ugv.controller_id is not None else li.ugv_controller_id + IDS_PER_PAIR * ugv_index
+
     def controller_ids(self, pair_index: int) -> ControllerIds:
         """System ids of pair `pair_index`'s (from 0) controllers: [link] ids + 3 * pair_index, or
-        the vehicle's own `controller_id` for its consensus controller."""
+        the vehicle's own `controller_id` for its consensus controller (the UGV's: `ugv_controller_id`)."""
         uav, ugv = self.pairs[pair_index]
         step, li = IDS_PER_PAIR * pair_index, self.link
+        ugv_id = self.ugv_controller_id([g.system_id for g in self.ugv_order].index(ugv.system_id))
         if li.controller_placement is ControllerPlacement.ONBOARD:  # on the companion computers (component 191)
-            return ControllerIds(ugv.system_id, uav.system_id, ugv.system_id)
+            return ControllerIds(ugv.system_id, uav.system_id, ugv_id)
         return ControllerIds(
             li.joint_controller_id + step,
             uav.controller_id if uav.controller_id is not None else li.uav_controller_id + step,
-            ugv.controller_id if ugv.controller_id is not None else li.ugv_controller_id + step,
+            ugv_id,
         )
 
     def without_obstacles(self) -> Experiment:
@@ -351,6 +390,7 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
     _check_obstacles(obstacles, uavs, ugvs, source)
     singles = {name: _read_single(data, name, source) for name in ("avoidance", "consensus", "joint", "descent",
                                                                     "home")}
+    _check_graph(singles["consensus"], ugvs, source)
     exp = Experiment(names["name"], names["description"], sim, link, [u for _, u in uavs], [g for _, g in ugvs],
                      rendezvous, obstacles, source=source, **singles)
     _check_system_ids(exp, [label for label, _ in uavs], [label for label, _ in ugvs])
@@ -374,23 +414,43 @@ def _read_vehicles(data: Mapping[str, Any], default_point: Vec3,
     ugvs = [(label, UgvSpec(**_resolved(values, "rendezvous_point_m", default_point)))
             for label, values in ugv_tables]
     ugv_ids = [g.system_id for _, g in ugvs]
-    carried: dict[int, str] = {}  # UGV system id -> label of the UAV landing on it
+    slots: dict[tuple[int, tuple[float, float]], str] = {}  # (UGV system id, deck slot) -> the UAV's label
     uavs = []
     for label, values in uav_tables:
         uav = UavSpec(**_resolved(values, "lands_on", _lands_on(values["lands_on"], ugv_ids, label, source)))
         if uav.position_m[2] <= 0:
             raise _error(source, label, "position_m",
                          f"the UAV must start above the ground (z > 0), got z = {uav.position_m[2]:g}")
-        if uav.lands_on in carried:
-            raise _error(source, label, "lands_on", f"UGV {uav.lands_on} already carries [{carried[uav.lands_on]}]; "
-                         "one UAV per UGV for now (fleets come later)")
-        carried[uav.lands_on] = label
+        slot = (uav.lands_on, uav.deck_slot_m)
+        if slot in slots:
+            raise _error(source, label, "deck_slot_m", f"[{slots[slot]}] already lands on UGV {uav.lands_on}'s deck "
+                         f"slot {list(uav.deck_slot_m)} (UAV {uav.system_id} and the other need different slots)")
+        slots[slot] = label
         uavs.append((label, uav))
-    for label, ugv in ugvs:
-        if ugv.system_id not in carried:
-            raise _error(source, label, None, f"no UAV lands on this UGV (system id {ugv.system_id}); every UGV "
-                         "carries exactly one UAV for now (fleets come later)")
     return uavs, ugvs
+
+
+def _check_graph(consensus: ConsensusSpec, ugvs: Sequence[tuple[str, UgvSpec]], source: str) -> None:
+    """[consensus] ugv_graph names known UGVs, and every UGV is joined to one that knows p_r."""
+    ids = {g.system_id for _, g in ugvs}
+    neighbours: dict[int, set[int]] = {i: set() for i in ids}
+    for a, b in consensus.ugv_graph:
+        unknown = [i for i in (a, b) if i not in ids]
+        if unknown:
+            raise _error(source, "consensus", "ugv_graph", f"edge [{a}, {b}] names {unknown[0]}, which is no UGV's "
+                         f"system id (UGV system ids: {', '.join(str(i) for i in sorted(ids))})")
+        neighbours[a].add(b)
+        neighbours[b].add(a)
+    informed = {g.system_id for _, g in ugvs if g.knows_rendezvous}
+    reached, frontier = set(informed), list(informed)
+    while frontier:
+        for k in neighbours[frontier.pop()] - reached:
+            reached.add(k)
+            frontier.append(k)
+    for label, g in ugvs:
+        if g.system_id not in reached:
+            raise _error(source, label, "knows_rendezvous", f"UGV {g.system_id} is not joined on [consensus] ugv_graph "
+                         "to any UGV that knows p_r (knows_rendezvous = true), so it cannot find the rendezvous")
 
 
 def _resolved(values: dict[str, Any], key: str, default: Any) -> dict[str, Any]:
@@ -429,17 +489,28 @@ def _check_system_ids(exp: Experiment, uav_labels: Sequence[str], ugv_labels: Se
     ids += [(f"[{label}] system_id", g.system_id) for label, g in zip(ugv_labels, exp.ugvs, strict=True)]
     ugv_label = {g.system_id: label for label, g in zip(ugv_labels, exp.ugvs, strict=True)}
     onboard = exp.link.controller_placement is ControllerPlacement.ONBOARD  # they share their vehicles' ids
+    order = [g.system_id for g in exp.ugv_order]
+    named: set[int] = set()  # UGVs whose controller id is listed (a UGV of several pairs once)
     for p, (uav, ugv) in enumerate([] if onboard else exp.pairs):
         own = {"uav": (uav.controller_id, uav_labels[p]), "ugv": (ugv.controller_id, ugv_label[ugv.system_id])}
         for role, value in exp.controller_ids(p)._asdict().items():
+            if role == "ugv" and ugv.system_id in named:
+                continue
+            if role == "ugv":
+                named.add(ugv.system_id)
+            step = IDS_PER_PAIR * (order.index(ugv.system_id) if role == "ugv" else p)
             override, label = own.get(role, (None, ""))
             if override is not None:
                 ids.append((f"[{label}] controller_id", value))
-            elif p == 0:
+            elif step == 0:
                 ids.append((f"[link] {role}_controller_id", value))
             else:
-                ids.append((f"pair {p + 1}'s {role} controller ([link] {role}_controller_id + {IDS_PER_PAIR * p})",
-                            value))
+                ids.append((f"pair {p + 1}'s {role} controller ([link] {role}_controller_id + {step})", value))
+    for j, g in enumerate([] if onboard else exp.ugv_order):
+        if g.system_id not in named:
+            where = f"[{ugv_label[g.system_id]}] controller_id" if g.controller_id is not None else \
+                f"[{ugv_label[g.system_id]}]'s controller ([link] ugv_controller_id + {IDS_PER_PAIR * j})"
+            ids.append((where, exp.ugv_controller_id(j)))
     _check_unique(exp.source, ids)
 
 
@@ -545,6 +616,8 @@ def _table_of(exp: Experiment, declared: Section, spec: Any) -> dict[str, Any]:
     for key in declared.keys:
         value = getattr(spec, key.name)
         if isinstance(key.default, Derived) and value == _derived_default(exp, declared.name, key.name):
+            continue
+        if key.quiet and value == key.default:
             continue
         table[key.name] = key.kind.to_toml(value)
     return table

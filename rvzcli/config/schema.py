@@ -179,6 +179,30 @@ class Flag(Kind):
         return "true or false"
 
 
+@dataclass(frozen=True, slots=True)
+class EdgeList(Kind):
+    """A list of [a, b] pairs of system ids (undirected edges of a graph)."""
+
+    def parse(self, value: Any, check: Rule | None) -> tuple[tuple[int, int], ...]:
+        if not isinstance(value, list):
+            raise BadValue(f"must be a list of [a, b] pairs of system ids, got {value!r}")
+        edges = []
+        for edge in value:
+            if not isinstance(edge, list) or len(edge) != 2 or not all(
+                    isinstance(i, int) and not isinstance(i, bool) and 1 <= i <= 255 for i in edge):
+                raise BadValue(f"must be a list of [a, b] pairs of system ids 1..255, got the edge {edge!r}")
+            if edge[0] == edge[1]:
+                raise BadValue(f"an edge joins two different UGVs, got {edge!r}")
+            edges.append((int(edge[0]), int(edge[1])))
+        return tuple(edges)
+
+    def describe(self, check: Rule | None) -> str:
+        return "list of [a, b] system id pairs"
+
+    def to_toml(self, value: Any) -> Any:
+        return [list(edge) for edge in value]
+
+
 NUMBER, TEXT, FLAG = Number(), Text(), Flag()
 VEC2, VEC3 = Vector(2), Vector(3)
 SYSTEM_ID = Integer(1, 255)
@@ -196,6 +220,7 @@ class Key:
     paper: str = ""  # the paper's symbol and equation, if it has one
     default: Any = REQUIRED  # REQUIRED, a value (as parsed), or Derived(...)
     check: Rule | None = None
+    quiet: bool = False  # left out of a written experiment while it has its default (keys added for fleets)
 
     @property
     def required(self) -> bool:
@@ -212,6 +237,8 @@ class Key:
             return "required"
         if isinstance(self.default, Derived):
             return self.default.how
+        if isinstance(self.default, bool):
+            return "true" if self.default else "false"
         return repr(self.kind.to_toml(self.default)).replace("'", '"')
 
 
@@ -300,6 +327,9 @@ SCHEMA: tuple[Section, ...] = (
             default=Derived("the only UGV")),
         Key("controller_id", SYSTEM_ID, "", "system id of this UAV's consensus controller",
             default=Derived("[link] uav_controller_id + 3 (p - 1), p = this pair")),
+        Key("deck_slot_m", VEC2, "m", "where on its UGV's deck it lands: the offset s_i of its landing point from "
+            "the UGV's position (paper frame, not turning with the UGV); two UAVs on one UGV need different slots",
+            paper="s_i, fleet eq. (17)", quiet=True, default=(0.0, 0.0)),
     ), array=True, table_allowed=True,
        doc="The quadrotor(s). One UAV: a [uav] table; several: [[uav]] entries, one per pair, in pair order."),
     Section("ugv", (
@@ -312,7 +342,13 @@ SCHEMA: tuple[Section, ...] = (
         Key("rendezvous_point_m", VEC3, "m", "where this UGV meets its UAV",
             paper="p_r, eq. (14), (16)", default=Derived("[rendezvous] point_m")),
         Key("controller_id", SYSTEM_ID, "", "system id of this UGV's consensus controller",
-            default=Derived("[link] ugv_controller_id + 3 (p - 1), p = this pair")),
+            default=Derived("[link] ugv_controller_id + 3 (p - 1), p = this UGV (in the order of the UAVs "
+                            "landing on them, then the others)")),
+        Key("knows_rendezvous", FLAG, "", "whether this UGV's controller knows p_r (b_j = 1); one that does not "
+            "must be joined on [consensus] ugv_graph to one that does", paper="b_j, fleet eq. (16)", quiet=True,
+            default=True),
+        Key("formation_offset_m", VEC2, "m", "its place in the formation: it meets its UAVs at "
+            "rendezvous_point_m + this", paper="d_j, fleet eq. (16)", quiet=True, default=(0.0, 0.0)),
     ), array=True, table_allowed=True,
        doc="The skid-steered ground vehicle(s). One UGV: a [ugv] table; several: [[ugv]] entries."),
     Section("rendezvous", (
@@ -336,6 +372,13 @@ SCHEMA: tuple[Section, ...] = (
             paper="q, eq. (12)", check=POSITIVE),
         Key("clearance", Choice(Clearance), "", '"paper": d = |p - p_o| - r^2 as printed; '
             '"radius": d = |p - p_o| - r', paper="d_io, eq. (11)"),
+        Key("vehicle_radius_m", NUMBER, "m", "every vehicle's body is a sphere of this radius: two bodies touch "
+            "(termination collision) when their centres are closer than twice this; 0: points that never touch",
+            quiet=True, default=0.0, check=NON_NEGATIVE),
+        Key("vehicle_safe_distance_m", NUMBER, "m", "the other vehicles are moving obstacles: the virtual force "
+            "(eq. 12, F_cr = fcr, d = |p_i - p_k| - 2 vehicle_radius_m) acts while d is in (0, this); 0: vehicles "
+            "do not avoid each other (and hear only what their law needs)", quiet=True, default=0.0,
+            check=NON_NEGATIVE),
     ), doc="The virtual-force obstacle avoidance."),
     Section("consensus", (
         Key("k1", NUMBER, "1/s", "UGV gain on the UAV-UGV error p_a - p_g", paper="K_1, eq. (16)", check=POSITIVE),
@@ -344,6 +387,11 @@ SCHEMA: tuple[Section, ...] = (
         Key("k3", NUMBER, "1/s^2", "UAV gain on the UGV-UAV error p_g - p_a", paper="K_3, eq. (17)",
             check=POSITIVE),
         Key("k4", NUMBER, "1/s", "UAV velocity damping", paper="K_4, eq. (17)", check=POSITIVE),
+        Key("k5", NUMBER, "1/s", "UGV gain on the formation errors to its ugv_graph neighbours",
+            paper="K_5, fleet eq. (16)", quiet=True, default=0.03, check=NON_NEGATIVE),
+        Key("ugv_graph", EdgeList(), "", "undirected edges [a, b] between UGV system ids: whose telemetry each "
+            "UGV's consensus controller hears (none: every UGV on its own, as one pair)", paper="N_j, fleet eq. (16)",
+            quiet=True, default=()),
     ), doc="Gains of the distributed consensus controllers (Fig. 2)."),
     Section("joint", (
         Key("k_r", NUMBER, "1/s", "weight on the UGV's rendezvous error", paper="K_rx = K_ry, eq. (14)",

@@ -28,3 +28,5 @@ class AvoidanceParams:
     fcr: float  # repelling force constant F_cr [m^4/s or m^4/s^2: the unit of the channel it adds to]
     safe_distance_m: float  # q [m]
     clearance: Clearance
+    vehicle_radius_m: float = 0.0  # every vehicle's body radius [m] (0: points)
+    vehicle_safe_distance_m: float = 0.0  # q for the other vehicles as moving obstacles [m] (0: off)
