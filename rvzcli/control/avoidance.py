@@ -40,6 +40,12 @@ def clearance(dx: float, dy: float, dz: float, radius_m: float, paper_clearance:
 
 
 @njit(cache=True, _nrt=False)
+def repulsion_gain(d: float, fcr: float, q: float) -> float:
+    """Eq. (12)'s factor for a clearance d in (0, q): u_oa = gain * (p_i - p_o)."""
+    return fcr / (d * d) * (1.0 / d - 1.0 / q) / d
+
+
+@njit(cache=True, _nrt=False)
 def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
                   paper_clearance: bool) -> tuple[float, float, float]:
     """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""
@@ -51,7 +57,7 @@ def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: floa
         d = clearance(x - ox, y - oy, z - oz, r, paper_clearance)  # eq. (11)
         if not 0.0 < d < q:
             continue
-        gain = fcr / (d * d) * (1.0 / d - 1.0 / q) / d
+        gain = repulsion_gain(d, fcr, q)
         fx += gain * (x - ox)
         fy += gain * (y - oy)
         fz += gain * (z - oz)

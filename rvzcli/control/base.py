@@ -34,6 +34,7 @@ from numba import types as nt
 
 from rvzcli.control import descent
 from rvzcli.control.avoidance import virtual_force
+from rvzcli.control.vehicle_avoidance import vehicle_force
 from rvzcli.core.layout import end, layout
 from rvzcli.core.numerics import hypot2
 
@@ -47,6 +48,7 @@ Common = layout("ControllerCommon", [
     "fcr", "safe_distance_m", "paper_clearance",  # virtual force, eq. (11)-(12); paper_clearance 1 or 0
     "descent_kp", "descent_kd", "trigger_distance_m", "landing_altitude_m",  # the descent PD
     "rendezvous_x_m", "rendezvous_y_m",  # the pair's p_r (only the roles that know it read it)
+    "vehicle_radius_m", "vehicle_safe_distance_m",  # the other vehicles as moving obstacles (0: off)
 ])
 COMMON_SIZE = end(Common)
 
@@ -68,15 +70,46 @@ def compiled_update(fn: Callable[..., int]) -> Callable[..., int]:
         return njit(UPDATE_SIGNATURE, cache=True)(fn)
 
 
+GROUPS = ("uav", "ugv", "carried", "neighbours", "others", "uavs", "ugvs")
+"""What a role may hear or command, each a group of vehicles seen from one role instance:
+"uav" its UAV, "ugv" its UGV (the one its UAV lands on), "carried" every UAV landing on its UGV,
+"neighbours" its UGV's neighbours on [consensus] ugv_graph, "others" every vehicle it must avoid
+(all but its own and, UAV and UGV, the one it lands on / that land on it; none while
+[avoidance] vehicle_safe_distance_m = 0), "uavs" / "ugvs" every UAV / UGV of the run."""
+PER = ("pair", "uav", "ugv", "fleet")
+"""How many instances a role has: one per pair (UAV and the UGV it lands on), per UAV, per UGV, or
+one for the whole run."""
+
+
 @dataclass(frozen=True, slots=True)
 class Role:
-    """One part a controller plays in a pair (consensus: one per vehicle; joint: one for both)."""
+    """One part a controller plays (consensus: one per vehicle; joint: one for the whole fleet)."""
 
     name: str
-    speaks_as: str  # which of the pair's controller ids it uses: "joint", "uav" or "ugv"
-    hears: tuple[str, ...]  # "uav" / "ugv": the rows of `known`, in order
-    commands: tuple[str, ...]  # "uav" / "ugv": the rows of `out`, in the order the setpoints are sent
-    descends: bool = False  # runs the UAV's descent PD (and announces its start)
+    speaks_as: str  # which controller id it uses: "joint", "uav" or "ugv" (its pair's, its UGV's)
+    hears: tuple[str, ...]  # groups (GROUPS): the rows of `known`, group after group, in order
+    commands: tuple[str, ...]  # groups: the rows of `out`, in the order the setpoints are sent
+    descends: bool = False  # runs the descent PD of every UAV it commands (and announces each start)
+    per: str = ""  # PER; "" derived from speaks_as: "uav" per UAV, "ugv" per UGV, "joint" per pair
+
+    @property
+    def instances(self) -> str:
+        return self.per or {"uav": "uav", "ugv": "ugv"}.get(self.speaks_as, "pair")
+
+
+@dataclass(frozen=True, slots=True)
+class RoleInstance:
+    """One instance of a role in a run, as `ControllerPlugin.fleet_parameters` sees it. Vehicles are
+    the engine's indices: UAVs 0 .. A - 1 (Experiment.uavs' order), then the UGVs
+    (Experiment.ugv_order: vehicle A + j is ugv_order[j])."""
+
+    role: int  # index in the plug-in's roles
+    pair: int  # its pair (a UGV's first; -1: a UGV no UAV lands on)
+    uav: int  # its UAV's vehicle index, -1 if none
+    ugv: int  # its UGV's vehicle index, -1 if none (a fleet role)
+    heard: tuple[int, ...]  # vehicle of each row of `known`
+    commanded: tuple[int, ...]  # vehicle of each row of `out`
+    groups: dict[str, tuple[int, int]]  # hears' group -> (first row of `known`, count)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,8 +120,10 @@ class ControllerPlugin:
     update: Callable[..., int]
     parameters: Callable[[Experiment, int], Sequence[float]]  # its own params for pair p (after Common)
     section: str | None = None  # the experiment-file section it reads, if any
-    memory_size: int = descent.MEMORY_SIZE
+    memory_size: int = descent.MEMORY_SIZE  # per UAV it commands, for a role that descends
     compiled: bool = True
+    fleet_parameters: Callable[[Experiment, RoleInstance], Sequence[float]] | None = None  # replaces
+    # `parameters` when given: its own params for one role instance (their count may differ between instances)
 
 
 @njit(cache=True, _nrt=False)
@@ -114,8 +149,18 @@ def ugv_command(own: np.ndarray, feedback_x: float, feedback_y: float, obstacles
 def uav_command(time_s: float, own: np.ndarray, ugv: np.ndarray, feedback_x: float, feedback_y: float,
                 obstacles: np.ndarray, params: np.ndarray, memory: np.ndarray, out: np.ndarray) -> None:
     """The UAV's acceleration command: horizontal feedback, the descent PD, the 3-D virtual force."""
+    uav_command_to(time_s, own, ugv[Known.x_m], ugv[Known.y_m], feedback_x, feedback_y, obstacles, params, memory,
+                   out)
+
+
+@njit(cache=True, _nrt=False)
+def uav_command_to(time_s: float, own: np.ndarray, target_x: float, target_y: float, feedback_x: float,
+                   feedback_y: float, obstacles: np.ndarray, params: np.ndarray, memory: np.ndarray,
+                   out: np.ndarray) -> None:
+    """uav_command with the landing point (target_x, target_y) [m, paper frame] given: its UGV's
+    position plus its deck slot; the descent starts when the UAV is within the trigger distance of it."""
     ax, ay, az = own[Known.x_m], own[Known.y_m], own[Known.z_m]
-    separation = hypot2(ax - ugv[Known.x_m], ay - ugv[Known.y_m])
+    separation = hypot2(ax - target_x, ay - target_y)
     vertical = descent.vertical_acceleration(
         time_s, az, own[Known.vz_m_s], separation, memory, params[Common.descent_kp], params[Common.descent_kd],
         params[Common.trigger_distance_m], params[Common.landing_altitude_m])
@@ -124,6 +169,21 @@ def uav_command(time_s: float, own: np.ndarray, ugv: np.ndarray, feedback_x: flo
     out[Command.feedback_x], out[Command.feedback_y], out[Command.feedback_z] = feedback_x, feedback_y, vertical
     out[Command.avoidance_x], out[Command.avoidance_y], out[Command.avoidance_z] = fx, fy, fz
 
+
+
+@njit(cache=True, _nrt=False)
+def add_vehicle_force(own: np.ndarray, known: np.ndarray, first: int, count: int, params: np.ndarray,
+                      out: np.ndarray, planar: bool) -> None:
+    """Add to `out`'s virtual force the repulsion of the vehicles in known[first:first + count]
+    (rvzcli.control.vehicle_avoidance, in 3-D; `planar`: a UGV keeps the x, y part)."""
+    if count == 0 or params[Common.vehicle_safe_distance_m] <= 0.0:
+        return
+    fx, fy, fz = vehicle_force(own[Known.x_m], own[Known.y_m], own[Known.z_m], known, first, count, params[Common.fcr],
+                               params[Common.vehicle_safe_distance_m], params[Common.vehicle_radius_m])
+    out[Command.avoidance_x] += fx
+    out[Command.avoidance_y] += fy
+    if not planar:
+        out[Command.avoidance_z] += fz
 
 
 @compiled_update

@@ -67,9 +67,11 @@ def _checked(plugin: object, where: str, expected_name: str | None) -> Controlle
         raise ControllerError(f"{where}: defines no CONTROLLER = ControllerPlugin(...)")
     if expected_name is not None and plugin.name != expected_name:
         raise ControllerError(f"{where}: CONTROLLER.name is {plugin.name!r}; a plug-in is named after its file")
+    from rvzcli.control.base import GROUPS, PER
+
     for role in plugin.roles:
         if role.speaks_as not in ("joint", "uav", "ugv") or not role.commands \
-                or not set(role.hears + role.commands) <= {"uav", "ugv"}:
+                or not set(role.hears + role.commands) <= set(GROUPS) or role.per not in ("", *PER):
             raise ControllerError(f"{where}: role {role.name!r}: speaks_as is one of joint, uav, ugv; hears and "
-                                  "commands name 'uav' / 'ugv'")
+                                  f"commands name groups of {', '.join(GROUPS)}; per is one of {', '.join(PER)}")
     return plugin

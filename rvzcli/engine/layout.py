@@ -7,24 +7,27 @@ from __future__ import annotations
 
 from rvzcli.core.layout import end, layout
 
-MAX_SLOTS = 4  # vehicles one controller role may hear or command
-
 ControllerInts = layout("ControllerInts", [
     "role", "system_id", "component", "pair", "seq", "n_heard", "n_commands", "descends", "announced",
+    "first_descent", "descents", "memory_block",  # a role that descends: the pairs first .. first + descents - 1,
+    # the descent memory of the k-th of them at memory[k * memory_block:]
 ])
 CONTROLLER_INTS = end(ControllerInts)
 
-PairInts = layout("PairInts", ["uav", "ugv", "landed"])
-PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_time_s"])
+PairInts = layout("PairInts", ["uav", "ugv", "landed", "announced"])  # announced: its descent's STATUSTEXT sent
+PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_time_s",
+                                   "slot_x_m", "slot_y_m"])  # rendezvous: its UGV's p_r + d_j; slot: its deck slot
 
 Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
     "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
     "largest_radius_m",  # of the obstacles (which of them can be near a vehicle)
+    "vehicle_radius_m",  # [avoidance] vehicle_radius_m: two bodies touch within twice this
 ])
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
     "termination", "who", "obstacle",  # why the run ended, the vehicle and obstacle it concerns
+    "other",  # the second vehicle of a collision between two vehicles (obstacle -1), else -1
     "packets", "decode_errors", "unknown_target", "unrepresentable",
     "tlog_bytes", "tlog_records", "rows",
     "vehicle_component", "controller_component", "controller_mav_type", "vehicle_autopilot",

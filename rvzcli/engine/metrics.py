@@ -22,7 +22,7 @@ class Termination(Enum):
 
     LANDED = "landed: the UAV is on the UGV within the landing tolerances"
     TIME_LIMIT = "time limit: [sim] duration_s reached before landing"
-    COLLISION = "collision: a vehicle came within an obstacle's radius of its centre"
+    COLLISION = "collision: a vehicle came within an obstacle's radius of its centre, or two vehicles touched"
     DIVERGED = "diverged: a state became non-finite or left [sim] divergence_distance_m"
     UNREPRESENTABLE = "diverged: a value is not representable on the wire (MAVLink float32 or integer field)"
 
@@ -33,6 +33,16 @@ class Metric:
     value: float | str
     unit: str
     description: str
+
+
+@dataclass(frozen=True, slots=True)
+class Separation:
+    """Two vehicles' least distance over a run (true states, 3-D; a UGV at z = 0) and when."""
+
+    first: str  # "UAV 1"
+    second: str
+    distance_m: float
+    time_s: float
 
 
 @dataclass(slots=True)
@@ -57,6 +67,7 @@ class RunMetrics:
     detail: str | None = None  # where the termination happened, when the message alone does not say
     pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
     clearance_to_any: bool = False  # min_clearance_* hold one value, to the nearest obstacle (several pairs)
+    separations: tuple[Separation, ...] = ()  # several pairs: every two vehicles', the closest first
 
     def rows(self) -> list[Metric]:
         """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
@@ -64,6 +75,12 @@ class RunMetrics:
         if not self.pairs:
             return self.pair_rows()
         rows = self.pair_rows()[:3]
+        if self.separations:
+            s = self.separations[0]
+            rows += [Metric("min_separation_m", s.distance_m, "m",
+                            f"least distance between two vehicles ({s.first} and {s.second}), a UAV and the UGV it "
+                            "lands on apart"),
+                     Metric("min_separation_time_s", s.time_s, "s", "when that least distance occurred")]
         for i, pair in enumerate(self.pairs):
             rows += [Metric(f"pair{i + 1}_{m.name}", m.value, m.unit, m.description) for m in pair.pair_rows()]
         return rows

@@ -14,7 +14,7 @@ import numpy as np
 
 from rvzcli.config.experiment import Experiment
 from rvzcli.engine.layout import COLLISION, DIVERGED, LANDED, ControllerInts, GlobalInts, Globals, PairFloats, PairInts
-from rvzcli.engine.metrics import RunMetrics, Termination
+from rvzcli.engine.metrics import RunMetrics, Separation, Termination
 from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
 if TYPE_CHECKING:
@@ -81,7 +81,7 @@ def build_result(run: EngineRun, controller: str, termination: Termination, end_
         landings = [p.landing_time_s for p in pairs]
         last = max(landings) if all(t is not None for t in landings) else None  # type: ignore[type-var]
         metrics = RunMetrics(termination, end_s, last, None, *([math.nan] * 10), (), (),
-                             collision=_collision(run), pairs=tuple(pairs))
+                             collision=_collision(run), pairs=tuple(pairs), separations=separations(run))
     metrics.detail = _detail(run, termination, end_s)
     stats = vehicle_stats(run)
     return RunResult(
@@ -125,12 +125,23 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
     )
 
 
+def separations(run: EngineRun) -> tuple[Separation, ...]:
+    """Every two vehicles' least separation over the run and when, the closest first (a UAV and the
+    UGV it lands on are not measured)."""
+    w, vs = run.world, run.vehicles
+    out = [Separation(f"{vs[i].name.upper()} {vs[i].system_id}", f"{vs[j].name.upper()} {vs[j].system_id}",
+                      float(w.sep[i, j]), float(w.sep_t[i, j]))
+           for i in range(len(vs)) for j in range(i + 1, len(vs)) if math.isfinite(w.sep[i, j])]
+    return tuple(sorted(out, key=lambda s: s.distance_m))
+
+
 def _descent_start(w: World, p: int) -> float | None:
     from rvzcli.control.descent import Memory  # numba: this module stays light to import
 
     for c in range(w.ci.shape[0]):
-        if w.ci[c, ControllerInts.pair] == p and w.ci[c, ControllerInts.descends] != 0:
-            started = float(w.memory[c, Memory.started_s])
+        k = p - int(w.ci[c, ControllerInts.first_descent])
+        if w.ci[c, ControllerInts.descends] != 0 and 0 <= k < w.ci[c, ControllerInts.descents]:
+            started = float(w.memory[c, k * int(w.ci[c, ControllerInts.memory_block]) + Memory.started_s])
             return None if math.isnan(started) else started
     return None
 
@@ -141,6 +152,9 @@ def _collision(run: EngineRun) -> str | None:
         return None
     v = run.vehicles[int(w.gi[GlobalInts.who])]
     who = v.name.upper() if len(run.vehicles) == 2 else f"{v.name.upper()} {v.system_id}"
+    if int(w.gi[GlobalInts.obstacle]) < 0:
+        other = run.vehicles[int(w.gi[GlobalInts.other])]
+        return f"{who} touched {other.name.upper()} {other.system_id}"
     return f"{who} entered obstacle {int(w.gi[GlobalInts.obstacle]) + 1}"
 
 

@@ -237,15 +237,18 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
         n = send(w, w.spt_h, w.spt_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
         if n > 0:
             deliver_setpoint(w, n, 0)
-    if ci[ControllerInts.descends] != 0 and ci[ControllerInts.announced] == 0 \
-            and not math.isnan(w.memory[c, Memory.started_s]):
-        ci[ControllerInts.announced] = 1
-        a = w.values
-        a[Text.severity] = w.gi[GlobalInts.severity]
-        for i in range(50):
-            a[Text.text + i] = w.text[i] if i < w.gi[GlobalInts.text_length] else 0
-        a[Text.id] = a[Text.chunk_seq] = 0
-        send(w, w.st_h, w.st_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)  # read by nobody
+    first, block = ci[ControllerInts.first_descent], ci[ControllerInts.memory_block]
+    for k in range(ci[ControllerInts.descents]):  # each UAV it lands: the STATUSTEXT once, as its descent starts
+        p = first + k
+        if w.pi[p, PairInts.announced] == 0 and not math.isnan(w.memory[c, k * block + Memory.started_s]):
+            w.pi[p, PairInts.announced] = 1
+            ci[ControllerInts.announced] += 1
+            a = w.values
+            a[Text.severity] = w.gi[GlobalInts.severity]
+            for i in range(50):
+                a[Text.text + i] = w.text[i] if i < w.gi[GlobalInts.text_length] else 0
+            a[Text.id] = a[Text.chunk_seq] = 0
+            send(w, w.st_h, w.st_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)  # read by nobody
     vfs, vis = w.vf, w.vi
     for j in range(count):
         vf = vfs[targets[j]]
@@ -328,10 +331,33 @@ def end_tick(w, k: int) -> int:  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, _nrt=False)
-def finish(w, code: int, who: int, obstacle: int, t: float) -> int:  # type: ignore[no-untyped-def]
+def finish(w, code: int, who: int, obstacle: int, t: float, other: int = -1) -> int:  # type: ignore[no-untyped-def]
     w.gi[GlobalInts.termination], w.gi[GlobalInts.who], w.gi[GlobalInts.obstacle] = code, who, obstacle
+    w.gi[GlobalInts.other] = other
     w.g[Globals.end_s] = t
     return code
+
+
+@njit(cache=True, _nrt=False)
+def check_separations(w, t: float) -> int:  # type: ignore[no-untyped-def]
+    """Every two vehicles' least separation |p_i - p_j| (3-D, true states; a UGV at z = 0) and when,
+    into w.sep / w.sep_t (a UAV and the UGV it lands on are not measured: NaN); COLLISION when two
+    bodies touch (closer than 2 [avoidance] vehicle_radius_m), the first such two in index order."""
+    vf, vi, sep, when = w.vf, w.vi, w.sep, w.sep_t
+    touch = 2.0 * w.g[Globals.vehicle_radius_m]
+    n = vi.shape[0]
+    for i in range(n):
+        xi, yi, zi = position(vf, vi, i)
+        for j in range(i + 1, n):
+            if math.isnan(sep[i, j]):
+                continue
+            xj, yj, zj = position(vf, vi, j)
+            d = norm3(xi - xj, yi - yj, zi - zj)
+            if d < sep[i, j]:
+                sep[i, j], when[i, j] = d, t
+            if d < touch:
+                return finish(w, COLLISION, i, -1, t, j)
+    return RUNNING
 
 
 @njit(cache=True, _nrt=False)
@@ -357,7 +383,7 @@ def record_rows(w, t: float) -> None:  # type: ignore[no-untyped-def]
         gi[GlobalInts.rows] += 1
         ax, ay, az, gx, gy = ua[0], ua[2], ua[4], ug[0], ug[1]
         row[0], row[1], row[2], row[3], row[4], row[5], row[6] = t, ax, ay, az, gx, gy, ug[2]
-        row[7], row[8] = ax - gx, ay - gy
+        row[7], row[8] = ax - (gx + pf[p, PairFloats.slot_x_m]), ay - (gy + pf[p, PairFloats.slot_y_m])
         row[9], row[10] = pf[p, PairFloats.rendezvous_x_m] - gx, pf[p, PairFloats.rendezvous_y_m] - gy
         gu0, gu1, _, go0, go1, _ = command_parts(ug, w.vi[g])
         au0, au1, au2, ao0, ao1, ao2 = command_parts(ua, w.vi[a])
@@ -378,14 +404,21 @@ def effort_terms(vf: np.ndarray, vi: np.ndarray) -> tuple:
 def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
     """The plants from tick k to tick k + 1 at step_s, with the metrics and the termination checks
     (divergence, collision, landing, in that order) after every step. A pair whose UAV has landed is
-    frozen (the UAV sits on the deck; its metrics stop, as a single pair's do when its run ends)."""
+    frozen (the UAV sits on the deck; its metrics stop, as a single pair's do when its run ends); a
+    UGV once all its UAVs have landed. The vehicles' separations are measured at the tick (check_separations)."""
     vf, vi, vp, g = w.vf, w.vi, w.vp, w.g
     dt, tick = g[Globals.step_s], g[Globals.tick_s]
     n = vi.shape[0]
-    live, terms = w.live, w.terms
+    live, terms, pi = w.live, w.terms, w.pi
+    code = check_separations(w, k * tick)
+    if code != RUNNING:
+        return code
     for v in range(n):
-        live[v] = w.pi[vi[v, VehicleInts.pair], PairInts.landed] == 0
+        live[v] = vi[v, VehicleInts.pair] < 0  # a UGV that no UAV lands on
         terms[v, 0], terms[v, 1], terms[v, 2], terms[v, 3] = effort_terms(vf[v], vi[v])
+    for p in range(pi.shape[0]):  # a UAV until it has landed, a UGV until all its UAVs have
+        if pi[p, PairInts.landed] == 0:
+            live[pi[p, PairInts.uav]] = live[pi[p, PairInts.ugv]] = True
     for j in range(w.gi[GlobalInts.substeps]):
         t = k * tick + (j + 1) * dt
         g[Globals.end_s] = t
@@ -501,8 +534,8 @@ def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: n
 
 @njit(cache=True, _nrt=False)
 def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
-    """A UAV has landed when it is within the landing tolerances of its UGV; the run ends when all
-    have."""
+    """A UAV has landed when it is within the landing tolerances of its deck slot on its UGV; the run
+    ends when all have."""
     g, vf, pi, pf = w.g, w.vf, w.pi, w.pf
     z_land, z_tol = g[Globals.landing_altitude_m], g[Globals.landing_altitude_tolerance_m]
     xy_tol = g[Globals.landing_position_tolerance_m]
@@ -511,7 +544,8 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if pi[p, PairInts.landed] != 0:
             continue
         a, u = pi[p, PairInts.uav], pi[p, PairInts.ugv]
-        if abs(vf[a, 4] - z_land) < z_tol and hypot2(vf[a, 0] - vf[u, 0], vf[a, 2] - vf[u, 1]) < xy_tol:
+        if abs(vf[a, 4] - z_land) < z_tol and hypot2(vf[a, 0] - (vf[u, 0] + pf[p, PairFloats.slot_x_m]),
+                                                     vf[a, 2] - (vf[u, 1] + pf[p, PairFloats.slot_y_m])) < xy_tol:
             pi[p, PairInts.landed] = 1  # (the cheap test first)
             pf[p, PairFloats.landing_time_s] = t
         else:

@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from rvzcli.config.experiment import Experiment, UavSpec, UgvSpec
 from rvzcli.control.avoidance import obstacle_rows
-from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known
+from rvzcli.control.base import COMMON_SIZE, Common, ControllerPlugin, Known, RoleInstance
 from rvzcli.control.descent import Memory
 from rvzcli.core import frames
 from rvzcli.core.world import Clearance
@@ -20,7 +20,6 @@ from rvzcli.engine import messages as msg
 from rvzcli.engine.layout import (
     CONTROLLER_INTS,
     GLOBAL_INTS,
-    MAX_SLOTS,
     ROW_COLUMNS,
     TEXT_CAPACITY,
     ControllerInts,
@@ -29,6 +28,7 @@ from rvzcli.engine.layout import (
     PairFloats,
     PairInts,
 )
+from rvzcli.engine.roster import Roster, instances, roster
 from rvzcli.models import quadrotor, skid_steer
 from rvzcli.onboard import uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import (
@@ -52,7 +52,7 @@ World = namedtuple("World", [
     "ci", "heard", "targets", "known", "cparams", "memory", "out",
     "listen_start", "listen_ctrl", "listen_slot",
     "pi", "pf", "g", "gi", "plane", "text",
-    "tbuf", "rows", "pkt", "values", "live", "terms",
+    "tbuf", "rows", "pkt", "values", "live", "terms", "sep", "sep_t",
     "hb_h", "hb_t", "lpn_h", "lpn_t", "att_h", "att_t", "gpi_h", "gpi_t", "spt_h", "spt_t", "st_h", "st_t",
 ])
 """The engine's arrays (layouts in rvzcli.engine.layout). Per vehicle: vf / vi / vp (state and
@@ -61,7 +61,8 @@ obstacle: order / xs, the obstacles' indices and x sorted by x, find the near on
 heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, memory, out; who hears
 whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
-pkt and values (a packet and its values), live and terms (per vehicle, for advance); the wire layouts
+pkt and values (a packet and its values), live and terms (per vehicle, for advance); sep / sep_t (per
+two vehicles i < j, their least separation and when; NaN: a UAV and the UGV it lands on); the wire layouts
 of the six messages (header, table). The compiled tick allocates nothing: every array is here."""
 
 
@@ -82,59 +83,63 @@ class Vehicle:
 def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_call: int,
                 write_tlog: bool) -> tuple[World, list[Vehicle]]:
     """The arrays of `exp`; `plugin` None: no controller in the process (rvz serve)."""
-    pairs = _pairs(exp)
-    vehicles = [Vehicle(i, KIND_UAV, u.system_id, p) for i, (p, (u, _)) in enumerate(enumerate(pairs))]
-    vehicles += [Vehicle(len(pairs) + p, KIND_UGV, g.system_id, p) for p, (_, g) in enumerate(pairs)]
+    r = roster(exp)
+    pairs = list(exp.pairs)
+    ugvs = exp.ugv_order
+    first_pair = {v: (ps[0] if ps else -1) for v, ps in r.carried.items()}
+    vehicles = [Vehicle(p, KIND_UAV, u.system_id, p) for p, u in enumerate(exp.uavs)]
+    vehicles += [Vehicle(r.uavs + j, KIND_UGV, g.system_id, first_pair[r.uavs + j]) for j, g in enumerate(ugvs)]
     n = len(vehicles)
     vf, vi, vp = np.zeros((n, VEHICLE_FLOATS)), np.zeros((n, VEHICLE_INTS), np.int64), np.zeros((n, PARAM_COLUMNS))
     by_sysid = np.full(256, -1, np.int64)
     for v in vehicles:
-        u, g = pairs[v.pair]
-        _vehicle_rows(v, u if v.kind == KIND_UAV else g, vf[v.index], vi[v.index], vp[v.index])
+        _vehicle_rows(v, exp.uavs[v.index] if v.kind == KIND_UAV else ugvs[v.index - r.uavs], vf[v.index],
+                      vi[v.index], vp[v.index])
         by_sysid[v.system_id] = v.index
-    controllers = _controllers(exp, plugin, pairs, vehicles)
-    ci, heard, targets, cparams, memory = controllers
+    made = instances(exp, plugin, r)
+    ci, heard, targets, cparams, memory = _controllers(exp, plugin, made, r)
     allowed = np.zeros((n, 256), np.bool_)
-    for p in range(len(pairs)):
-        for index, member in ((p, "uav"), (len(pairs) + p, "ugv")):
-            allowed[index, sorted(_allowed_sources(exp, p, plugin, member))] = True
+    for v, sources in enumerate(_allowed_sources(exp, plugin, made, r)):
+        allowed[v, sorted(sources)] = True
     if plugin is None:
         vi[:, VehicleInts.external] = 1
     listen_start, listen_ctrl, listen_slot = _listeners(n, ci, heard)
     pi = np.zeros((len(pairs), len(PairInts)), np.int64)
     pf = np.zeros((len(pairs), len(PairFloats)))
-    for p, (_, g) in enumerate(pairs):
-        pi[p, PairInts.uav], pi[p, PairInts.ugv] = p, len(pairs) + p
-        pf[p, PairFloats.rendezvous_x_m], pf[p, PairFloats.rendezvous_y_m] = _rendezvous(exp, g)[:2]
+    for p, (u, g) in enumerate(pairs):
+        pi[p, PairInts.uav], pi[p, PairInts.ugv] = p, r.ugv_of[p]
+        pf[p, PairFloats.rendezvous_x_m], pf[p, PairFloats.rendezvous_y_m] = g.slot_m
+        pf[p, PairFloats.slot_x_m], pf[p, PairFloats.slot_y_m] = u.deck_slot_m
         pf[p, PairFloats.landing_time_s] = math.nan
     obstacles = np.ascontiguousarray(obstacle_rows(exp.obstacles))
     g_, gi, plane, text = _globals(exp)
     g_[Globals.largest_radius_m] = max((o.radius_m for o in exp.obstacles), default=0.0)
     gi[GlobalInts.write_tlog] = int(write_tlog)
     n_ctrl = ci.shape[0]
-    per_tick = 4 * n + n_ctrl * (2 + MAX_SLOTS)  # packets a tick can make at most
+    per_tick = 4 * n + int(np.sum(2 + ci[:, ControllerInts.n_commands] + ci[:, ControllerInts.descents]))  # at most
     tbuf = np.zeros(max(1, ticks_per_call * per_tick * (8 + msg.MAX_PACKET) if write_tlog else 1), np.uint8)
     order = np.argsort(obstacles[:, 0], kind="stable").astype(np.int64) if len(exp.obstacles) else np.zeros(0, np.int64)
     columns = max(1, len(exp.obstacles)) if len(pairs) == 1 else 1  # several pairs: to any obstacle
+    slots = max(1, heard.shape[1], targets.shape[1])
     world = World(
         vf, vi, vp, np.full((n, columns), math.inf), obstacles, order, np.ascontiguousarray(obstacles[order, 0]),
         allowed, by_sysid,
-        ci, heard, targets, np.full((n_ctrl, MAX_SLOTS, len(Known)), math.nan), cparams, memory,
-        np.zeros((n_ctrl, MAX_SLOTS, 6)), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
+        ci, heard, targets, np.full((n_ctrl, slots, len(Known)), math.nan), cparams, memory,
+        np.zeros((n_ctrl, slots, 6)), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
         tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
-        np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)),
+        np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)), *_separations(n, r),
         *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
                       msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),
     )
     return world, vehicles
 
 
-def _pairs(exp: Experiment) -> list[tuple[UavSpec, UgvSpec]]:
-    return list(exp.pairs)
-
-
-def _rendezvous(exp: Experiment, ugv: UgvSpec) -> tuple[float, float, float]:
-    return ugv.rendezvous_point_m
+def _separations(n: int, r: Roster) -> tuple[np.ndarray, np.ndarray]:
+    """Least separations (inf until measured; NaN: a UAV and its UGV, not measured) and their times."""
+    sep, when = np.full((n, n), math.inf), np.full((n, n), math.nan)
+    for p, g in enumerate(r.ugv_of):
+        sep[p, g] = sep[g, p] = math.nan
+    return sep, when
 
 
 def _vehicle_rows(v: Vehicle, spec: UavSpec | UgvSpec, vf: np.ndarray, vi: np.ndarray, vp: np.ndarray) -> None:
@@ -154,46 +159,65 @@ def _vehicle_rows(v: Vehicle, spec: UavSpec | UgvSpec, vf: np.ndarray, vi: np.nd
     vi[VehicleInts.clock_ms] = vi[VehicleInts.last_setpoint_ms] = -1
 
 
-def _controller_id(exp: Experiment, pair: int, speaks_as: str) -> int:
-    """The system id a pair's controller role speaks as (rvzcli.config.experiment.controller_ids)."""
-    return int(getattr(exp.controller_ids(pair), speaks_as))
+def _allowed_sources(exp: Experiment, plugin: ControllerPlugin | None, made: list[tuple[RoleInstance, int]],
+                     r: Roster) -> list[set[int]]:
+    """Whom each vehicle obeys: the in-process role instances that command it, or (no plug-in: an
+    external controller) its pairs' joint controller ids, the fleet's (pair 1's) and its own
+    consensus controller's."""
+    sources: list[set[int]] = [set() for _ in range(r.vehicles)]
+    if plugin is not None:
+        for instance, sysid in made:
+            for v in instance.commanded:
+                sources[v].add(sysid)
+        return sources
+    fleet = exp.controller_ids(0).joint
+    for p in range(r.uavs):
+        ids = exp.controller_ids(p)
+        sources[p].update((ids.joint, ids.uav, fleet))
+        sources[r.ugv_of[p]].update((ids.joint, ids.ugv, fleet))
+    for j in range(len(exp.ugvs)):
+        sources[r.uavs + j].update((exp.ugv_controller_id(j), fleet))
+    return sources
 
 
-def _allowed_sources(exp: Experiment, pair: int, plugin: ControllerPlugin | None, member: str) -> set[int]:
-    """Who a pair's vehicle (`member`: "uav" or "ugv") obeys: its in-process controllers, or (no
-    plug-in: an external controller) the pair's joint controller id or the vehicle's own controller's."""
-    if plugin is None:
-        return {_controller_id(exp, pair, "joint"), _controller_id(exp, pair, member)}
-    return {_controller_id(exp, pair, role.speaks_as) for role in plugin.roles}
-
-
-def _controllers(exp: Experiment, plugin: ControllerPlugin | None, pairs: list[tuple[UavSpec, UgvSpec]],
-                 vehicles: list[Vehicle]) -> tuple[np.ndarray, ...]:
-    roles = plugin.roles if plugin is not None else ()
-    count = len(pairs) * len(roles)
+def _controllers(exp: Experiment, plugin: ControllerPlugin | None, made: list[tuple[RoleInstance, int]],
+                 r: Roster) -> tuple[np.ndarray, ...]:
+    count = len(made)
     ci = np.zeros((count, CONTROLLER_INTS), np.int64)
-    heard, targets = np.full((count, MAX_SLOTS), -1, np.int64), np.full((count, MAX_SLOTS), -1, np.int64)
-    size = COMMON_SIZE + (len(plugin.parameters(exp, 0)) if plugin is not None else 0)
-    cparams = np.zeros((count, size))
-    memory = np.full((count, max(1, plugin.memory_size if plugin is not None else 1)), math.nan)
-    c = 0
-    for p, (_, g) in enumerate(pairs):
-        member = {"uav": p, "ugv": len(pairs) + p}
-        for r, role in enumerate(roles):
-            assert plugin is not None
-            ci[c, ControllerInts.role], ci[c, ControllerInts.pair] = r, p
-            ci[c, ControllerInts.system_id] = _controller_id(exp, p, role.speaks_as)
-            ci[c, ControllerInts.component] = CONTROLLER_COMPONENT
-            ci[c, ControllerInts.n_heard], ci[c, ControllerInts.n_commands] = len(role.hears), len(role.commands)
-            ci[c, ControllerInts.descends] = int(role.descends)
-            heard[c, :len(role.hears)] = [member[h] for h in role.hears]
-            targets[c, :len(role.commands)] = [member[t] for t in role.commands]
-            cparams[c, :COMMON_SIZE] = _common(exp, g)
-            cparams[c, COMMON_SIZE:] = plugin.parameters(exp, p)
-            c += 1
+    width = max([1] + [max(len(i.heard), len(i.commanded)) for i, _ in made])
+    heard, targets = np.full((count, width), -1, np.int64), np.full((count, width), -1, np.int64)
+    own = [_parameters(exp, plugin, i) for i, _ in made]
+    cparams = np.zeros((count, COMMON_SIZE + max([0] + [len(x) for x in own])))
+    block = plugin.memory_size if plugin is not None else 1
+    uavs_of = [[v for v in i.commanded if v < r.uavs] for i, _ in made]
+    roles = plugin.roles if plugin is not None else ()
+    memory = np.full((count, max([1, block] + [block * len(u) for u in uavs_of])), math.nan)
+    for c, (instance, sysid) in enumerate(made):
+        role = roles[instance.role]
+        ci[c, ControllerInts.role], ci[c, ControllerInts.pair] = instance.role, instance.pair
+        ci[c, ControllerInts.system_id], ci[c, ControllerInts.component] = sysid, CONTROLLER_COMPONENT
+        ci[c, ControllerInts.n_heard], ci[c, ControllerInts.n_commands] = len(instance.heard), len(instance.commanded)
+        ci[c, ControllerInts.descends] = int(role.descends)
+        if role.descends and uavs_of[c]:  # the pairs of the UAVs it commands, in order (consecutive)
+            ci[c, ControllerInts.first_descent], ci[c, ControllerInts.descents] = uavs_of[c][0], len(uavs_of[c])
+            ci[c, ControllerInts.memory_block] = block
+        heard[c, :len(instance.heard)] = instance.heard
+        targets[c, :len(instance.commanded)] = instance.commanded
+        pair = instance.pair if instance.pair >= 0 else None
+        ugv = exp.ugv_order[instance.ugv - r.uavs] if instance.ugv >= 0 else exp.pairs[max(pair or 0, 0)][1]
+        cparams[c, :COMMON_SIZE] = _common(exp, ugv)
+        cparams[c, COMMON_SIZE:COMMON_SIZE + len(own[c])] = own[c]
     if memory.shape[1] > Memory.started_s:
         memory[:, :] = math.nan
     return ci, heard, targets, cparams, memory
+
+
+def _parameters(exp: Experiment, plugin: ControllerPlugin | None, instance: RoleInstance) -> list[float]:
+    if plugin is None:
+        return []
+    if plugin.fleet_parameters is not None:
+        return list(plugin.fleet_parameters(exp, instance))
+    return list(plugin.parameters(exp, max(instance.pair, 0)))
 
 
 def _common(exp: Experiment, ugv: UgvSpec) -> np.ndarray:
@@ -203,7 +227,9 @@ def _common(exp: Experiment, ugv: UgvSpec) -> np.ndarray:
     row[Common.paper_clearance] = float(a.clearance is Clearance.PAPER)
     row[Common.descent_kp], row[Common.descent_kd], row[Common.trigger_distance_m] = d.kp, d.kd, d.trigger_distance_m
     row[Common.landing_altitude_m] = exp.rendezvous.landing_altitude_m
-    row[Common.rendezvous_x_m], row[Common.rendezvous_y_m] = _rendezvous(exp, ugv)[:2]
+    row[Common.rendezvous_x_m], row[Common.rendezvous_y_m] = ugv.slot_m  # p_r + d_j (one pair: p_r)
+    row[Common.vehicle_radius_m] = a.vehicle_radius_m
+    row[Common.vehicle_safe_distance_m] = a.vehicle_safe_distance_m
     return row
 
 
@@ -231,6 +257,7 @@ def _globals(exp: Experiment) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     g[Globals.lost_link_timeout_s], g[Globals.lost_link_brake_1_s] = exp.link.lost_link_timeout_s, \
         exp.link.lost_link_brake_1_s
     g[Globals.home_altitude_m], g[Globals.two] = exp.home.altitude_m, 2.0
+    g[Globals.vehicle_radius_m] = exp.avoidance.vehicle_radius_m
     gi[GlobalInts.substeps] = exp.substeps_per_tick
     gi[GlobalInts.heartbeat_every] = max(1, round(exp.link.rate_hz / exp.link.heartbeat_hz))
     gi[GlobalInts.epoch_us] = exp.sim.epoch_unix_s * 1_000_000
@@ -259,4 +286,4 @@ def sample_world() -> World:
     i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
     u1 = np.zeros(0, np.uint8)
     return World(f2, i2, f2, f2, f2, i1, f1, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
-                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, *([i1, i2] * 6))
+                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, f2, f2, *([i1, i2] * 6))
