@@ -21,20 +21,25 @@ X, Y, Z = 1, 2, 3  # Known's x_m, y_m, z_m (rvzcli.control.base.Known; that modu
 
 
 @njit(cache=True, _nrt=False)
+def one_vehicle_force(dx: float, dy: float, dz: float, fcr: float, q: float, body: float) -> tuple[float, float, float]:
+    """u_oa from one vehicle at offset (dx, dy, dz) = p_i - p_k [m]; `body` = 2 vehicle_radius_m."""
+    if abs(dx) >= q + body:  # d >= |dx| - 2 r >= q: out of range
+        return 0.0, 0.0, 0.0
+    d = math.sqrt(dx * dx + dy * dy + dz * dz) - body
+    if not 0.0 < d < q:
+        return 0.0, 0.0, 0.0
+    gain = repulsion_gain(d, fcr, q)
+    return gain * dx, gain * dy, gain * dz
+
+
+@njit(cache=True, _nrt=False)
 def vehicle_force(x: float, y: float, z: float, known: np.ndarray, first: int, count: int, fcr: float, q: float,
                   radius_m: float) -> tuple[float, float, float]:
     """u_oa at (x, y, z) [m] from the vehicles in known[first:first + count], summed."""
     fx = fy = fz = 0.0
-    body = 2.0 * radius_m
     for i in range(first, first + count):
-        dx, dy, dz = x - known[i, X], y - known[i, Y], z - known[i, Z]
-        if abs(dx) >= q + body:  # d >= |dx| - 2 r >= q: out of range
-            continue
-        d = math.sqrt(dx * dx + dy * dy + dz * dz) - body
-        if not 0.0 < d < q:
-            continue
-        gain = repulsion_gain(d, fcr, q)
-        fx += gain * dx
-        fy += gain * dy
-        fz += gain * dz
+        gx, gy, gz = one_vehicle_force(x - known[i, X], y - known[i, Y], z - known[i, Z], fcr, q, 2.0 * radius_m)
+        fx += gx
+        fy += gy
+        fz += gz
     return fx, fy, fz

@@ -16,7 +16,8 @@ CONTROLLER_INTS = end(ControllerInts)
 
 PairInts = layout("PairInts", ["uav", "ugv", "landed", "announced"])  # announced: its descent's STATUSTEXT sent
 PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_time_s",
-                                   "slot_x_m", "slot_y_m"])  # rendezvous: its UGV's p_r + d_j; slot: its deck slot
+                                   "slot_x_m", "slot_y_m",  # rendezvous: its UGV's p_r + d_j; slot: its deck slot
+                                   "deck_dx_m", "deck_dy_m"])  # once landed: where on the deck it sits
 
 Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",

@@ -425,6 +425,7 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
         for v in range(n):
             if live[v]:
                 step_vehicle(vf[v], vp[v], vi[v, VehicleInts.kind], dt, terms[v])
+        ride_on_decks(w)
         code = check_termination(w, t)
         if code != RUNNING:
             return code
@@ -432,6 +433,18 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
         if live[v] and vi[v, VehicleInts.kind] != KIND_UAV:
             ugv_autopilot.note_velocity(vf[v], vf[v, SP:SP + 3], vp[v])
     return RUNNING
+
+
+@njit(cache=True, _nrt=False)
+def ride_on_decks(w) -> None:  # type: ignore[no-untyped-def]
+    """A landed UAV whose UGV still drives (waiting for its other UAVs) sits where it landed on the
+    deck and moves with it (paper frame: the deck does not turn the slots, as the laws do not)."""
+    pi, pf, vf, live = w.pi, w.pf, w.vf, w.live
+    for p in range(pi.shape[0]):
+        g = pi[p, PairInts.ugv]
+        if pi[p, PairInts.landed] != 0 and live[g]:
+            a = pi[p, PairInts.uav]
+            vf[a, 0], vf[a, 2] = vf[g, 0] + pf[p, PairFloats.deck_dx_m], vf[g, 1] + pf[p, PairFloats.deck_dy_m]
 
 
 @njit(cache=True, _nrt=False)
@@ -548,6 +561,7 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
                                                      vf[a, 2] - (vf[u, 1] + pf[p, PairFloats.slot_y_m])) < xy_tol:
             pi[p, PairInts.landed] = 1  # (the cheap test first)
             pf[p, PairFloats.landing_time_s] = t
+            pf[p, PairFloats.deck_dx_m], pf[p, PairFloats.deck_dy_m] = vf[a, 0] - vf[u, 0], vf[a, 2] - vf[u, 1]
         else:
             remaining += 1
     if remaining == 0:
