@@ -103,6 +103,21 @@ def stability_command(
         console.print(pole_table(f"{loop.name}: {loop.model}", loop.poles))
     for loop in loops:
         console.print(verdict_text(loop, margin), soft_wrap=True)
+    if exp.is_fleet or len(exp.uavs) > 1:
+        _fleet_stability(exp)
+
+
+def _fleet_stability(exp: object) -> None:
+    """The networked closed loop of a fleet (rvzcli.analysis.fleet_linear), both controllers."""
+    from rvzcli.analysis.fleet_linear import fleet_loop, fleet_summary
+    from rvzcli.analysis.report import pole_table
+
+    for controller in ("consensus", "joint"):
+        loop = fleet_loop(exp, controller)  # type: ignore[arg-type]
+        console.print(pole_table(f"{controller} fleet: networked closed loop per axis ({len(loop.labels)} states; "
+                                 "obstacles and avoidance off)", tuple(sorted(loop.poles, key=lambda p: -p.real))))
+    for controller in ("consensus", "joint"):
+        console.print(escape(fleet_summary(exp, controller)), soft_wrap=True)  # type: ignore[arg-type]
 
 
 def register(app: typer.Typer) -> None:

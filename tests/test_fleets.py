@@ -1,0 +1,162 @@
+"""Fleets: several UAVs and UGVs on a communication graph, deck slots, vehicles avoiding each other,
+the central joint controller, and the networked linear model (README "Fleets")."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+from typer.testing import CliRunner
+
+from conftest import EXPERIMENTS
+from rvzcli.analysis.fleet_linear import fleet_loop, initial_state
+from rvzcli.analysis.linear import consensus_loop, joint_loop
+from rvzcli.cli import app
+from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.control import registry
+from rvzcli.control.base import Known
+from rvzcli.control.gains import lqr_gain
+from rvzcli.control.vehicle_avoidance import X, Y, Z
+from rvzcli.engine.loop import simulate
+from rvzcli.engine.metrics import Termination
+from rvzcli.engine.world import build_world
+
+EXAMPLES = ("fleet-4x4-ring", "fleet-crossing", "fleet-2-uavs-1-ugv")
+
+
+def fleet(name: str) -> Experiment:
+    return load_experiment(EXPERIMENTS / f"{name}.toml")
+
+
+def no_avoidance(exp: Experiment) -> Experiment:
+    return dataclasses.replace(exp, avoidance=dataclasses.replace(exp.avoidance, vehicle_safe_distance_m=0.0))
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict[tuple[str, str], object]:
+    return {(name, c): simulate(fleet(name), c) for name in EXAMPLES for c in ("consensus", "joint")}
+
+
+@pytest.mark.parametrize("name", EXAMPLES)
+@pytest.mark.parametrize("controller", ["consensus", "joint"])
+def test_every_uav_lands_on_its_slot_and_no_two_vehicles_touch(runs, name: str, controller: str):
+    exp, result = fleet(name), runs[(name, controller)]
+    m = result.metrics
+    assert m.termination is Termination.LANDED and len(m.pairs) == len(exp.uavs)
+    rows = np.asarray(result.timeseries)
+    by_id = {g.system_id: g for g in exp.ugvs}
+    tolerance = exp.rendezvous.landing_position_tolerance_m
+    for p, (pair, uav) in enumerate(zip(m.pairs, exp.uavs, strict=True)):
+        assert pair.landing_time_s is not None and pair.landing_time_s <= m.landing_time_s
+        assert abs(pair.final_uav_altitude_m - exp.rendezvous.landing_altitude_m) < 0.05
+        last = rows[rows[:, 1] == p + 1][-1]
+        offset = np.hypot(last[2] - last[5] - uav.deck_slot_m[0], last[3] - last[6] - uav.deck_slot_m[1])
+        assert offset < 2 * tolerance  # on its slot (the last row is the tick before the landing step)
+        place = by_id[uav.lands_on].slot_m  # and the pair's UGV near its place at the rendezvous
+        assert math.hypot(last[5] - place[0], last[6] - place[1]) < 0.6
+    assert m.landing_time_s == max(p.landing_time_s for p in m.pairs)
+    body = 2 * exp.avoidance.vehicle_radius_m
+    assert m.separations and min(s.distance_m for s in m.separations) > body  # least separation > 0 throughout
+    pairs_measured = len(exp.uavs) + len(exp.ugvs)
+    assert len(m.separations) == pairs_measured * (pairs_measured - 1) // 2 - len(exp.uavs)
+
+
+def test_without_the_vehicles_virtual_force_the_crossing_paths_collide(runs):
+    """fleet-crossing.toml's paths cross: the other vehicles as moving obstacles keep them apart."""
+    avoiding = runs[("fleet-crossing", "consensus")].metrics
+    blind = simulate(no_avoidance(fleet("fleet-crossing")), "consensus").metrics
+    assert blind.termination is Termination.COLLISION and blind.collision == "UGV 2 touched UGV 4"
+    assert blind.separations[0].distance_m < 2 * fleet("fleet-crossing").avoidance.vehicle_radius_m
+    q = fleet("fleet-crossing").avoidance.vehicle_safe_distance_m
+    assert avoiding.separations[0].distance_m < 2 * 0.3 + q  # the force did act (within q of touching)
+
+
+def test_each_consensus_controller_hears_only_its_vehicle_its_graph_neighbours_and_its_uavs():
+    exp = no_avoidance(fleet("fleet-4x4-ring"))
+    world, vehicles = build_world(exp, registry.get("consensus"),
+                                  ticks_per_call=1, write_tlog=False)
+    ids = [v.system_id for v in vehicles]
+    heard = {int(world.ci[c, 1]): sorted(ids[v] for v in world.heard[c, :world.ci[c, 5]])
+             for c in range(world.ci.shape[0])}
+    assert heard[102] == [1, 2, 4, 8]  # UGV 2's controller: UGV 2, its UAV 1, its ring neighbours 4 and 8
+    assert heard[105] == [2, 3, 4, 6]
+    assert heard[101] == [1, 2]  # UAV 1's controller: UAV 1 and its UGV
+    avoiding, _ = build_world(fleet("fleet-4x4-ring"), registry.get(
+        "consensus"), ticks_per_call=1, write_tlog=False)
+    assert int(avoiding.ci[0, 5]) == 2 + 2 + 6  # and, avoiding, the 6 vehicles it is not paired with
+
+
+def test_the_central_joint_controller_is_one_system_commanding_every_vehicle():
+    exp = fleet("fleet-4x4-ring")
+    world, vehicles = build_world(exp, registry.get("joint"),
+                                  ticks_per_call=1, write_tlog=False)
+    assert world.ci.shape[0] == 1 and int(world.ci[0, 1]) == exp.link.joint_controller_id
+    assert int(world.ci[0, 5]) == int(world.ci[0, 6]) == len(vehicles) == 8
+
+
+def test_the_vehicle_force_reads_known_positions():
+    assert (X, Y, Z) == (Known.x_m, Known.y_m, Known.z_m)
+
+
+def test_one_pair_networked_models_are_eq_22_and_the_joint_model():
+    exp = load_experiment(EXPERIMENTS / "scenario1.toml")
+    c, j = exp.consensus, exp.joint
+    assert np.sort_complex(fleet_loop(exp).poles) == pytest.approx(
+        np.sort_complex(consensus_loop(c.k1, c.k2, c.k3, c.k4).poles), abs=1e-12)
+    assert np.sort_complex(fleet_loop(exp, "joint").poles) == pytest.approx(
+        np.sort_complex(joint_loop(lqr_gain(j.lqr_q, j.lqr_r), j.k_r).poles), abs=1e-12)
+
+
+# An obstacle-free fleet run against the networked model: positions from the timeseries (shifted to
+# each vehicle's place), the model by the matrix exponential. As for one pair (tests/test_linear_model)
+# the UAV is not the ideal double integrator: its attitude loop (10 rad/s) realises a commanded
+# acceleration about 0.2 s late and setpoints are held for a 20 ms tick. Starting 8 m from their
+# places the gap is at most 0.21 m, 2.6 % of the initial offset; 3 % is the stated tolerance.
+FLEET_TOLERANCE = 0.03
+
+
+def deviation(exp: Experiment, controller: str) -> tuple[float, float]:
+    """(largest |position_sim - position_linear| over every vehicle, both axes [m], the initial offset)."""
+    result = simulate(exp, controller)
+    assert result.metrics.termination is Termination.TIME_LIMIT  # (not landed: nobody frozen)
+    rows = np.asarray(result.timeseries)[::25]
+    loop = fleet_loop(exp, controller)
+    order = [g.system_id for g in exp.ugv_order]
+    n_g, worst, start = len(order), 0.0, 0.0
+    times = rows[rows[:, 1] == 1][:, 0]
+    step = scipy.linalg.expm(loop.a * (times[1] - times[0]))  # the rows are equally spaced from t = 0
+    for axis in (0, 1):
+        x0 = initial_state(exp, axis)
+        start = max(start, float(np.abs(x0).max()))
+        predicted = np.array(list(itertools.accumulate(range(len(times) - 1), lambda x, _: step @ x, initial=x0)))
+        for p, uav in enumerate(exp.uavs):
+            mine = rows[rows[:, 1] == p + 1]
+            j = order.index(uav.lands_on)
+            place = exp.ugv_order[j].slot_m[axis]
+            worst = max(worst, float(np.abs(mine[:, 2 + axis] - place - uav.deck_slot_m[axis]
+                                            - predicted[:, n_g + p]).max()),
+                        float(np.abs(mine[:, 5 + axis] - place - predicted[:, j]).max()))
+    return worst, start
+
+
+@pytest.mark.parametrize("controller", ["consensus", "joint"])
+def test_an_obstacle_free_fleet_follows_the_networked_linear_model(controller: str):
+    ring = no_avoidance(fleet("fleet-4x4-ring").without_obstacles())
+    exp = dataclasses.replace(ring, sim=dataclasses.replace(ring.sim, duration_s=120.0))
+    worst, start = deviation(exp, controller)
+    assert worst < FLEET_TOLERANCE * start
+
+
+def test_rvz_stability_prints_the_networked_poles_and_the_slowest_modes_vehicles():
+    result = CliRunner().invoke(app, ["stability", str(EXPERIMENTS / "fleet-4x4-ring.toml")])
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    pole, share = fleet_loop(fleet("fleet-4x4-ring")).slowest_mode()
+    assert f"consensus fleet: stable (slowest pole {pole.real:.4g} 1/s" in text
+    top = max(share, key=share.get)
+    assert f"its mode lives on {top} {100 * share[top]:.0f} %" in text
+    assert "joint fleet: stable" in text and "repeated 4 times" in text
