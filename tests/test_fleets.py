@@ -160,3 +160,22 @@ def test_rvz_stability_prints_the_networked_poles_and_the_slowest_modes_vehicles
     top = max(share, key=share.get)
     assert f"its mode lives on {top} {100 * share[top]:.0f} %" in text
     assert "joint fleet: stable" in text and "repeated 4 times" in text
+
+
+def test_the_busiest_node_of_a_consensus_fleet_stays_put_while_the_joint_controllers_grows_with_n():
+    from rvzcli.studies.scale import busiest_node, generated_fleet
+
+    for n in (1, 4, 9):
+        exp = generated_fleet(n)
+        assert len(exp.uavs) == len(exp.ugvs) == n and exp.consensus.ugv_graph == (
+            tuple((2 * p + 2, 2 * ((p + 1) % n) + 2) for p in range(n)) if n > 2 else ())
+        consensus, _ = busiest_node(exp, "consensus")
+        joint, node = busiest_node(exp, "joint")
+        assert consensus == (4 if n < 3 else 5)  # a UGV's controller: its UGV, UAV, two neighbours in; one out
+        assert joint == 4 * n and (n == 1 or node.startswith("joint controller"))  # 2N positions in, 2N out
+
+
+def test_rvz_scale_refuses_bad_pair_counts_in_one_line():
+    for text in ("0,2", "1,x", "128"):
+        result = CliRunner().invoke(app, ["scale", "--pairs", text, "--out", "/nonexistent/never"])
+        assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1 and "--pairs" in result.output

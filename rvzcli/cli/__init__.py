@@ -12,6 +12,7 @@ from rvzcli.cli import (
     keys_commands,
     live_commands,
     run_commands,
+    scale_commands,
     sweep_commands,
     telemetry_commands,
 )
@@ -30,6 +31,7 @@ telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
 bench_commands.register(app)
+scale_commands.register(app)
 keys_commands.register(app)
 
 

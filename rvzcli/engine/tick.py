@@ -349,10 +349,17 @@ def check_separations(w, t: float) -> int:  # type: ignore[no-untyped-def]
     for i in range(n):
         xi, yi, zi = position(vf, vi, i)
         for j in range(i + 1, n):
-            if math.isnan(sep[i, j]):
+            best = sep[i, j]
+            if math.isnan(best):
                 continue
             xj, yj, zj = position(vf, vi, j)
-            d = norm3(xi - xj, yi - yj, zi - zj)
+            dx = xi - xj
+            if abs(dx) >= best and abs(dx) >= touch:  # |p_i - p_j| >= |dx|: no new least, no touch
+                continue
+            dy, dz = yi - yj, zi - zj
+            if math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) >= max(best, touch):
+                continue  # (a plain root is within 3 ulp of the exact norm, computed only when it matters)
+            d = norm3(dx, dy, dz)
             if d < sep[i, j]:
                 sep[i, j], when[i, j] = d, t
             if d < touch:
