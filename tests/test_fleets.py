@@ -179,3 +179,29 @@ def test_rvz_scale_refuses_bad_pair_counts_in_one_line():
     for text in ("0,2", "1,x", "128"):
         result = CliRunner().invoke(app, ["scale", "--pairs", text, "--out", "/nonexistent/never"])
         assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1 and "--pairs" in result.output
+
+
+def test_inspect_lists_every_system_and_plot_draws_every_vehicle(tmp_path):
+    run, short = tmp_path / "run", tmp_path / "short.toml"  # 20 s: the UAVs pass closest at 8 s
+    short.write_text((EXPERIMENTS / "fleet-2-uavs-1-ugv.toml").read_text().replace("duration_s = 400.0",
+                                                                                  "duration_s = 20.0"))
+    runner = CliRunner()
+    result = runner.invoke(app, ["simulate", str(short), "-c", "joint", "-q", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    listed = runner.invoke(app, ["inspect", str(run)])
+    assert listed.exit_code == 0
+    systems = {int(line.split(",")[0].split()[1]) for line in listed.output.splitlines() if line.startswith("system ")}
+    assert systems == {1, 2, 3, 100}  # two UAVs, their UGV, the one central joint controller
+    from rvzcli.reporting.fleet_plot import least_separation
+    from rvzcli.reporting.series import extract_series
+
+    series = extract_series(run / "run.tlog")
+    assert [t.system_id for t in series.tracks] == [1, 2, 3]
+    _, least = least_separation(series, [(1, 3, (-0.5, 0.0)), (2, 3, (0.5, 0.0))])
+    measured = simulate(load_experiment(short), "joint").metrics.separations[0].distance_m
+    assert least.min() == pytest.approx(measured, abs=0.02)  # from the telemetry, sampled: as the engine's
+    from rvzcli.reporting.fleet_plot import fleet_figure, is_fleet
+
+    assert is_fleet(series)  # so rvz plot writes fleet.png besides the paper's figures
+    fleet_figure(series, "fleet").savefig(tmp_path / "fleet.png")
+    assert (tmp_path / "fleet.png").stat().st_size > 10_000

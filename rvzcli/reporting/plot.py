@@ -333,10 +333,18 @@ def _claim_plot_directory(out_dir: Path, files: Sequence[str]) -> None:
 
 
 def write_figures(runs: Sequence[LoadedRun], out_dir: Path, fmt: PlotFormat, prefix: str = "") -> list[Path]:
-    _claim_plot_directory(out_dir, [f"{prefix}{name}.{fmt.value}" for name in FIGURES])
+    from rvzcli.reporting.fleet_plot import fleet_figure, is_fleet
+
+    fleets = [r for r in runs if is_fleet(r.series)]  # every vehicle of a fleet: fleet.png (one run's)
+    extra = ["fleet"] if len(fleets) == 1 else [f"fleet-{i + 1}" for i in range(len(fleets))]
+    _claim_plot_directory(out_dir, [f"{prefix}{name}.{fmt.value}" for name in (*FIGURES, *extra[:len(fleets)])])
     written = []
     for name in FIGURES:
         fig = DRAW[name](runs)
+        written.append(save_figure(fig, out_dir / f"{prefix}{name}.{fmt.value}", fmt))
+    for name, run in zip(extra, fleets, strict=False):
+        plural = "s" * (run.label != "joint")
+        fig = fleet_figure(run.series, f"Fleet - {run.experiment}: {run.label} controller{plural}")
         written.append(save_figure(fig, out_dir / f"{prefix}{name}.{fmt.value}", fmt))
     return written
 

@@ -85,6 +85,7 @@ class RunSeries:
     ugv_setpoints: Setpoints | None
     descent_start_s: float | None  # from the controller's STATUSTEXT; None: not in the log
     tlog_problems: tuple[str, ...] = ()  # what was not read cleanly (logread.ReadAccount.problems)
+    tracks: tuple[Track, ...] = ()  # every vehicle's (aerial and ground), by system id: a fleet's
 
     @property
     def controller(self) -> str:
@@ -152,6 +153,7 @@ def extract_series(path: Path) -> RunSeries:
         _setpoints(ugv.system_id, commands.get(ugv.system_id, []), first),
         None if descent_stamp is None else descent_stamp - first,
         tuple(reader.account.problems()),
+        tuple(tracks[sid] for sid in sorted(tracks) if tracks[sid].mav_type in AERIAL_TYPES | GROUND_TYPES),
     )
 
 
