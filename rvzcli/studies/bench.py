@@ -223,6 +223,8 @@ def linearity(timings: Sequence[FleetTiming]) -> tuple[float, float, float]:
 
 
 # ------------------------------------------------------------------------------------ engine phases
+# (numba caches these with the tick's phases compiled in: edit this file when the world's layouts change,
+# so that the cache is renewed)
 
 @njit(cache=True)
 def _telemetry_loop(w, ticks: int) -> None:  # type: ignore[no-untyped-def]

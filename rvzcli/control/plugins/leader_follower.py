@@ -9,7 +9,8 @@ Parameters: `[consensus]` k2, k3, k4 (k1 is not used). Its closed loop per axis 
 e_r' = -K2 e_r and the UAV's second-order tracking (poles -K2 and s^2 + K4 s + K3): stable for any
 positive gains. On scenario 1 it lands at 133.01 s, sooner than consensus (159.88 s), with less UGV
 effort (0.442 against 0.552): the UGV does not wait for the UAV, and the UAV's descent trigger comes
-earlier because the UGV is at p_r when the UAV arrives.
+earlier because the UGV is at p_r when the UAV arrives. In a fleet each UGV's leader drives to its
+place p_r + d_j and each UAV follows its UGV (its deck slot ignored: a sketch, not a fleet law).
 """
 
 from __future__ import annotations
