@@ -16,7 +16,7 @@ from conftest import EXPERIMENTS
 from rvzcli.analysis.fleet_linear import fleet_loop, initial_state
 from rvzcli.analysis.linear import consensus_loop, joint_loop
 from rvzcli.cli import app
-from rvzcli.config.experiment import Experiment, load_experiment
+from rvzcli.config.experiment import Experiment, load_experiment, load_raw, parse_experiment_data
 from rvzcli.control import registry
 from rvzcli.control.base import Known
 from rvzcli.control.gains import lqr_gain
@@ -205,3 +205,16 @@ def test_inspect_lists_every_system_and_plot_draws_every_vehicle(tmp_path):
     assert is_fleet(series)  # so rvz plot writes fleet.png besides the paper's figures
     fleet_figure(series, "fleet").savefig(tmp_path / "fleet.png")
     assert (tmp_path / "fleet.png").stat().st_size > 10_000
+
+
+def test_a_ugv_no_uav_lands_on_keeps_its_place_in_the_formation_from_its_neighbours_telemetry():
+    """A fifth wheel: UGV 9 does not know p_r and carries no UAV; joined to UGV 3 on the graph, it
+    drives to p_r + [0, -3], 3 m from UGV 3's place, while the two UAVs land on UGV 3."""
+    data = load_raw((EXPERIMENTS / "fleet-2-uavs-1-ugv.toml").read_text())
+    data["ugv"].append({**data["ugv"][0], "system_id": 9, "position_m": [-3.0, -3.0], "knows_rendezvous": False,
+                        "formation_offset_m": [0.0, -3.0]})
+    data["consensus"]["ugv_graph"] = [[3, 9]]
+    m = simulate(parse_experiment_data(data), "consensus").metrics
+    assert m.termination is Termination.LANDED
+    between = {(s.first, s.second): s.distance_m for s in m.separations}[("UGV 3", "UGV 9")]
+    assert between == pytest.approx(3.0, abs=0.1)  # it closes in on its place from 5 m away
