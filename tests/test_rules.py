@@ -174,7 +174,12 @@ def test_the_common_block_carries_the_experiments_values():
     assert p[Common.fcr] == exp.avoidance.fcr and p[Common.safe_distance_m] == exp.avoidance.safe_distance_m
     assert p[Common.trigger_distance_m] == exp.descent.trigger_distance_m
     assert (p[Common.rendezvous_x_m], p[Common.rendezvous_y_m]) == exp.rendezvous.point_m[:2]
-    assert tuple(p[COMMON_SIZE:]) == (exp.consensus.k1, exp.consensus.k2, exp.consensus.k3, exp.consensus.k4)
+    c = exp.consensus
+    assert tuple(p[COMMON_SIZE:COMMON_SIZE + 5]) == (c.k1, c.k2, c.k3, c.k4, c.k5)
+    assert p[Common.vehicle_safe_distance_m] == exp.avoidance.vehicle_safe_distance_m == 0.0  # off by default
+    # then the fleet's: the UGV knows p_r (b = 1), no formation offset, no deck slot; one UAV, no
+    # neighbours, no vehicles to avoid; the UAV's deck slot [0, 0]
+    assert tuple(p[COMMON_SIZE + 5:]) == (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def eq_12(p: tuple[float, float, float], o: Obstacle, clearance: Clearance, fcr: float, q: float) -> np.ndarray:

@@ -110,7 +110,7 @@ def test_override_paths_that_do_not_exist(key: str, message: str):
 
 @pytest.mark.parametrize(("overrides", "message"), [
     ({"consensus.k4": -0.1}, "[consensus] k4: must be > 0"),
-    ({"consensus.k5": 0.1}, "[consensus] k5: unknown key"),
+    ({"consensus.k6": 0.1}, "[consensus] k6: unknown key"),
     ({"avoidance.clearance": "sideways"}, "[avoidance] clearance: must be one of"),
     ({"obstacles.1.position_m": [0.0, 1.0, 0.0]}, "[obstacles 1] position_m: the obstacle already contains"),
     ({"uav.position_m.z": -1.0}, "must start above the ground"),
