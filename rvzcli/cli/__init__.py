@@ -11,6 +11,7 @@ from rvzcli.cli import (
     design_commands,
     keys_commands,
     live_commands,
+    robustness_commands,
     run_commands,
     scale_commands,
     sweep_commands,
@@ -30,6 +31,7 @@ live_commands.register(app)
 telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
+robustness_commands.register(app)
 bench_commands.register(app)
 scale_commands.register(app)
 keys_commands.register(app)
