@@ -14,6 +14,7 @@ from rvzcli.cli import (
     live_commands,
     robustness_commands,
     run_commands,
+    scale_commands,
     sweep_commands,
     telemetry_commands,
 )
@@ -34,6 +35,7 @@ sweep_commands.register(app)
 robustness_commands.register(app)
 bench_commands.register(app)
 environments_commands.register(app)
+scale_commands.register(app)
 keys_commands.register(app)
 
 

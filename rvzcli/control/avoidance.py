@@ -36,6 +36,12 @@ def clearance(dx: float, dy: float, dz: float, radius_m: float, paper_clearance:
 
 
 @njit(cache=True, _nrt=False)
+def repulsion_gain(d: float, fcr: float, q: float) -> float:
+    """Eq. (12)'s factor for a centre-distance clearance d in (0, q): u_oa = gain * (p_i - p_o)."""
+    return fcr / (d * d) * (1.0 / d - 1.0 / q) / d
+
+
+@njit(cache=True, _nrt=False)
 def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
                   paper_clearance: bool) -> tuple[float, float, float]:
     """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""
@@ -66,5 +72,5 @@ def obstacle_force(row: np.ndarray, x: float, y: float, z: float, fcr: float, q:
     d = clearance(x - ox, y - oy, z - oz, r, paper_clearance)  # eq. (11)
     if not 0.0 < d < q:
         return 0.0, 0.0, 0.0
-    gain = fcr / (d * d) * (1.0 / d - 1.0 / q) / d
+    gain = repulsion_gain(d, fcr, q)
     return gain * (x - ox), gain * (y - oy), gain * (z - oz)

@@ -60,6 +60,8 @@ class AvoidanceParams:
     cbf_ugv_gain_1_s: float = 1.0  # alpha of dh/dt >= -alpha h [1/s]
     cbf_uav_gains_1_s: tuple[float, float] = (1.0, 2.0)  # alpha_1, alpha_2 of the exponential CBF [1/s]
     cbf_brake_1_s: float = 2.0  # infeasible: a = -k v (UAV), stop (UGV) [1/s]
+    vehicle_radius_m: float = 0.0  # every vehicle's body radius [m] (0: points)
+    vehicle_safe_distance_m: float = 0.0  # q for the other vehicles as moving obstacles [m] (0: off)
 
 
 class FieldPreset(Enum):
