@@ -15,6 +15,7 @@ from rvzcli.cli import (
     live_commands,
     robustness_commands,
     run_commands,
+    scale_commands,
     sweep_commands,
     telemetry_commands,
 )
@@ -36,6 +37,7 @@ sweep_commands.register(app)
 robustness_commands.register(app)
 bench_commands.register(app)
 environments_commands.register(app)
+scale_commands.register(app)
 keys_commands.register(app)
 
 

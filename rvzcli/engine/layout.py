@@ -9,20 +9,23 @@ from rvzcli.core.layout import end, layout
 from rvzcli.models.dryden import FILTER_SIZE, GUST_STATES
 from rvzcli.onboard.state import SENSORS_SIZE
 
-MAX_SLOTS = 4  # vehicles one controller role may hear or command
-
 ControllerInts = layout("ControllerInts", [
     "role", "system_id", "component", "pair", "seq", "n_heard", "n_commands", "descends", "announced",
+    "first_descent", "descents", "memory_block",  # a role that descends: the pairs first .. first + descents - 1,
+    # the descent memory of the k-th of them at memory[k * memory_block:]
 ])
 CONTROLLER_INTS = end(ControllerInts)
 
-PairInts = layout("PairInts", ["uav", "ugv", "landed"])
-PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_time_s"])
+PairInts = layout("PairInts", ["uav", "ugv", "landed", "announced"])  # announced: its descent's STATUSTEXT sent
+PairFloats = layout("PairFloats", ["rendezvous_x_m", "rendezvous_y_m", "landing_time_s",
+                                   "slot_x_m", "slot_y_m",  # rendezvous: its UGV's p_r + d_j; slot: its deck slot
+                                   "deck_dx_m", "deck_dy_m"])  # once landed: where on the deck it sits
 
 Globals = layout("Globals", [
     "step_s", "tick_s", "landing_altitude_m", "landing_altitude_tolerance_m", "landing_position_tolerance_m",
     "divergence_distance_m", "lost_link_timeout_s", "lost_link_brake_1_s", "home_altitude_m", "two", "end_s",
     "largest_radius_m",  # of the obstacles (which of them can be near a vehicle)
+    "vehicle_radius_m",  # [avoidance] vehicle_radius_m: two bodies touch within twice this
     "wind_x_m_s", "wind_y_m_s", "wind_z_m_s", "gust_cos", "gust_sin",  # [wind]: steady, the gusts' u axis
     *(f"gust_filter_{i}" for i in range(3 * FILTER_SIZE)),  # rvzcli.models.wind Filter rows, u, v, w
     *(f"gust_state_{i}" for i in range(3 * GUST_STATES)),  # the filters' states
@@ -32,6 +35,7 @@ Globals = layout("Globals", [
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
     "termination", "who", "obstacle",  # why the run ended, the vehicle and obstacle it concerns
+    "other",  # the second vehicle of a collision between two vehicles (obstacle -1), else -1
     "packets", "decode_errors", "unknown_target", "unrepresentable",
     "tlog_bytes", "tlog_records", "rows",
     "vehicle_component", "controller_component", "controller_mav_type", "vehicle_autopilot",
