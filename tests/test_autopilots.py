@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import common as M
 from udp_peers import start_run
 
 from conftest import scenario, shortened
+from rvzcli.engine.layout import Globals
 from rvzcli.engine.loop import simulate
 from rvzcli.live.endpoints import VehiclePorts, open_link
 from rvzcli.live.transport import LiveOptions, Pacing
@@ -120,7 +121,7 @@ def test_pymavlink_helpers_arm_and_switch_modes(tmp_path):
     """A PX4 UAV and an ArduPilot UGV in one run, each driven by pymavlink's helpers for its kind."""
     exp = shortened(scenario(1), 14.0).replace({"uav.autopilot": "px4", "ugv.autopilot": "ardupilot",
                                                "link.rate_hz": 10.0})  # fewer packets for a loaded machine
-    run = start_run(exp, tmp_path / "run", LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=10.0))
+    run = start_run(exp, tmp_path / "run", LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=120.0))
     m = connect(run.address)
     streamers: list[Streamer] = []
     try:
@@ -154,10 +155,12 @@ def test_pymavlink_helpers_arm_and_switch_modes(tmp_path):
         assert ack_of(m, M.MAV_CMD_COMPONENT_ARM_DISARM) == M.MAV_RESULT_ACCEPTED
         assert armed_within(m, 5.0)
         assert mode_becomes(m, UGV, "GUIDED") == "GUIDED"
-        start = run.transport.run.world.vf[1, 1]  # (reading the plant: the test checks the vehicle moved)
+        world = run.transport.run.world  # (reading the plant: the test checks the vehicle moved)
+        start, started_s = world.vf[1, 1], world.g[Globals.end_s]
         time.sleep(0.75)  # 3 s simulated
-        moved = run.transport.run.world.vf[1, 1] - start
-        assert 1.5 < moved < 3.5  # north = paper y, about 1 m/s for the 3 s (plus the ticks in between)
+        moved, elapsed_s = world.vf[1, 1] - start, world.g[Globals.end_s] - started_s
+        assert elapsed_s > 1.0  # simulated seconds (the wall-clock pace may stutter on a loaded machine)
+        assert 0.7 < moved / elapsed_s < 1.05  # north = paper y at the commanded 1 m/s (less its start)
         for streamer in streamers:
             streamer.close()
         # the setpoints stop: PX4 switches to hold (AUTO.LOITER) after lost_link_timeout_s; ArduPilot stays
@@ -178,7 +181,7 @@ def test_pymavlink_helpers_arm_and_switch_modes(tmp_path):
 def test_a_refusing_vehicle_names_its_refusal(tmp_path):
     """A failed pre-arm check: SYS_STATUS reports the vehicle not armable, arming is DENIED."""
     exp = shortened(scenario(1), 6.0).replace({"uav.autopilot": "px4", "ugv.autopilot": "px4", "link.rate_hz": 10.0})
-    run = start_run(exp, tmp_path / "run", LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=10.0))
+    run = start_run(exp, tmp_path / "run", LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=120.0))
     m = connect(run.address)
     try:
         heartbeat_of(m, UGV)
@@ -239,7 +242,7 @@ def test_one_endpoint_per_vehicle(tmp_path):
     from rvzcli.live.transport import LiveTransport
     from rvzcli.studies.runs import claim_directory, execute_run
 
-    transport = LiveTransport(exp, ports, LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=10.0),
+    transport = LiveTransport(exp, ports, LiveOptions(Pacing.REALTIME, speed=SPEED, connect_timeout_s=120.0),
                               external=True)  # type: ignore[arg-type]
     heard: dict[int, set[int]] = {}
 

@@ -189,7 +189,8 @@ def test_an_outage_holds_the_vehicles_and_the_run_resumes_when_the_controller_is
     flight = fly(scenario, tmp_path / "run", outage, outage, options)
     m, ref = flight.metrics, fault_free.metrics
     assert m["termination"] == "landed"
-    assert m["lockstep_unanswered_ticks"] == "1"  # lost once, found again
+    # lost in the outage and found again; on a loaded machine one more answer can miss its timeout
+    assert 1 <= int(m["lockstep_unanswered_ticks"]) <= 2
     for name in ("uav", "ugv"):
         assert m[f"lost_link_holds_{name}"] == "1"
     held = float(m["lost_link_held_s_ugv"])

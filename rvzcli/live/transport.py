@@ -123,6 +123,9 @@ class TlogIntake:
         return None
 
 
+MAX_LATE_S = 0.25  # real time: a tick this late (wall seconds) is a stall; the run slips rather than races
+
+
 class EngineFlight:
     """A px4 / ardupilot engine vehicle's arming and modes, as its live services reach them: each
     command is carried out by the engine's own rule (rvzcli.onboard.flight_modes) on its row."""
@@ -131,6 +134,11 @@ class EngineFlight:
         self.run, self.index = run, index
         home = run.exp.home
         self.home = (round(home.latitude_deg * 1e7), round(home.longitude_deg * 1e7), round(home.altitude_m * 1000))
+        # The rules compiled (or loaded from the cache) now, on scratch copies of the row: compiling them at
+        # the first command would stall a real-time run for seconds, and the pacer would then race to catch up.
+        vf, vi = (row.copy() for row in self._rows())  # type: ignore[attr-defined]
+        flight_modes.command(vf, vi, 0.0, -1, 0.0, 0.0, 0.0)
+        flight_modes.set_mode(vf, vi, 0.0, 0, 0, 0)
 
     def _rows(self) -> tuple[object, object]:
         w = self.run.world
@@ -207,7 +215,8 @@ class LiveTransport:
         self._tick_packets: list[bytes] = []  # the vehicles' packets of the current tick (lock-step resends)
         self._answered: set[int] = set()  # vehicles that obeyed a setpoint stamped with the current tick
         self._obeyed_ms: dict[int, int] = {}  # by vehicle: the stamp of the last setpoint it obeyed
-        self._wall_start = 0.0
+        self._wall_start = self._pace_start = 0.0
+        self.slipped_s = 0.0
         self._wall_end: float | None = None
         self._deferring = False
         self.end_s = 0.0
@@ -252,6 +261,7 @@ class LiveTransport:
         for svc in self.services.values():  # STATUSTEXT carries 50 characters
             self._send_own(svc.statustext_packet(f"rvz: {self.exp.name[:20]} started, {self.options.describe()}"))
         self._wall_start = self.clock()
+        self._pace_start = self._wall_start  # moves on after a stall (real time: see _pace)
 
     def _send_own(self, packet: bytes) -> None:
         """A vehicle's own packet beyond the tick's telemetry: logged and sent to every peer."""
@@ -291,8 +301,20 @@ class LiveTransport:
             if lost is not None:
                 self._end_run(run, lost, time_s)
         elif self.options.pacing is Pacing.REALTIME:
-            self._wait_until(self._wall_start + (time_s + self.tick_s) / self.options.speed)
+            self._pace(time_s)
         self._drop_silent_peers()  # after receiving: a run that stalled itself does not mistake its peers for silent
+
+    def _pace(self, time_s: float) -> None:
+        """Real time: wait for the next tick's wall-clock time. After a stall of the process (a first
+        compile, a paused machine) the run slips instead of racing through the missed ticks, which would
+        give the peers no time to answer them; `slipped_s` counts the wall time given up so."""
+        deadline = self._pace_start + (time_s + self.tick_s) / self.options.speed
+        late = self.clock() - deadline
+        if late > MAX_LATE_S:
+            self._pace_start += late
+            self.slipped_s += late
+            deadline += late
+        self._wait_until(deadline)
 
     def _receive(self, timeout_s: float) -> None:
         self._take_in(self.port.receive(timeout_s))
