@@ -22,6 +22,8 @@ from numba import config as numba_config
 from numba import njit
 from numba import types as nt
 
+import rvzcli.core.numba_start  # noqa: F401  (before anything compiles: numba without scipy)
+
 f8, i8 = nt.float64, nt.int64
 COMPILED = not numba_config.DISABLE_JIT
 

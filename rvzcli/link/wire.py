@@ -47,6 +47,7 @@ from numba import types as nt
 from numba.extending import intrinsic
 from pymavlink.dialects.v20 import common as mavlink2
 
+import rvzcli.core.numba_start  # noqa: F401  (before anything compiles: numba without scipy)
 from rvzcli.core.errors import RvzError
 
 
@@ -269,7 +270,7 @@ def _crc_tables() -> tuple[np.ndarray, np.ndarray]:
 CRC_TABLE, CRC_TABLE2 = _crc_tables()
 
 
-@njit(i8(U8, i8, i8), cache=True)
+@njit(cache=True)
 def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
     """MAVLink's checksum of pkt[1:end] (the header after the magic byte, then the payload), then CRC_EXTRA."""
     crc = (0xFFFF >> 8) ^ CRC_TABLE[(0xFFFF ^ int(pkt[1])) & 0xFF]
@@ -290,7 +291,7 @@ def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
 # negative and drops numba's wrap-around of negative indices, which otherwise split each 4-byte
 # store into four. Scalar fields (most) take straight-line code, float fields first.
 
-@njit(i8(i8), cache=True)
+@njit(cache=True)
 def type_size(code: int) -> int:
     """Bytes of a WireType. The integer codes come in size order, unsigned then signed, so that
     code >> 1 is log2 of the size and code & 1 the sign (checked against struct at import)."""
@@ -303,18 +304,19 @@ def type_size(code: int) -> int:
     return 1 << (code >> 1)
 
 
-if [type_size(code) for code in WireType] != list(STRUCT_SIZES) or STRUCT_CODES[:8] != "BbHhIiQq":
+_type_size_py = getattr(type_size, "py_func", type_size)  # uncompiled: no cache load at import
+if [_type_size_py(code) for code in WireType] != list(STRUCT_SIZES) or STRUCT_CODES[:8] != "BbHhIiQq":
     raise WireLayoutError("wire.WireType's integer codes are no longer in size order, unsigned then signed")
 
 
-@njit(b1(f8), cache=True)
+@njit(cache=True)
 def float32_overflows(x: float) -> bool:
     """struct.pack('<f', x) raises OverflowError: x finite, float32(x) infinite."""
     magnitude = abs(x)
     return (magnitude >= FLOAT32_OVERFLOW) & (magnitude != math.inf)
 
 
-@njit(nt.Tuple((b1, i8))(i8, f8), cache=True)
+@njit(cache=True)
 def wire_bits(code: int, x: float) -> tuple[bool, int]:
     """(True, the little-endian bits struct.pack writes for x as type `code`) or (False, 0) where
     struct raises: a finite x that overflows float32, an integer type given a non-finite,
@@ -335,7 +337,7 @@ def wire_bits(code: int, x: float) -> tuple[bool, int]:
     return True, int(x)
 
 
-@njit(f8(i8, i8), cache=True)
+@njit(cache=True)
 def wire_value(code: int, bits: int) -> float:
     """The float64 of the little-endian `bits` (zero-extended bytes) of a field of type `code`:
     exact, but for 64-bit integers beyond 2**53, rounded to nearest."""
@@ -355,7 +357,7 @@ def wire_value(code: int, bits: int) -> float:
     return float(bits)
 
 
-@njit(i8(I8, I8_2, F8, i8, i8, i8, U8), cache=True)
+@njit(cache=True)
 def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int, compid: int, seq: int,
            out: np.ndarray) -> int:
     """The MAVLink 2 packet of `values` (layout order, see the module docstring) into out[:length];
@@ -403,7 +405,7 @@ def encode(header: np.ndarray, table: np.ndarray, values: np.ndarray, sysid: int
     return REFUSED if refused else end + CRC_LEN
 
 
-@njit(i8(I8, U8, i8), cache=True)
+@njit(cache=True)
 def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
     """UNSIGNED, SIGNED or the negative reason pkt[:n] is not a packet of header's message (n <= len(pkt))."""
     status = UNSIGNED  # an if-elif chain with one return: early returns cost reference counting
@@ -430,7 +432,7 @@ def check_packet(header: np.ndarray, pkt: np.ndarray, n: int) -> int:
     return status
 
 
-@njit(i8(I8, I8_2, U8, i8, F8), cache=True)
+@njit(cache=True)
 def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, values: np.ndarray) -> int:
     """Check pkt[:n] as a packet of header's message and, when valid, fill `values` (layout order).
     Returns UNSIGNED (0), SIGNED (1: flag 0x01 and a 13-byte signature, not verified here) or a
@@ -470,7 +472,7 @@ def decode(header: np.ndarray, table: np.ndarray, pkt: np.ndarray, n: int, value
     return status
 
 
-@njit(i8(U8, i8), cache=True)
+@njit(cache=True)
 def message_id(pkt: np.ndarray, n: int) -> int:
     """The message id in the header of pkt[:n] (MAVLink 2 or 1), -1 if it starts with neither header."""
     if n >= HEADER_LEN and pkt[0] == MAGIC_V2:
@@ -480,7 +482,7 @@ def message_id(pkt: np.ndarray, n: int) -> int:
     return -1
 
 
-@njit(i8(U8, i8, i8), cache=True)
+@njit(cache=True)
 def packet_length(pkt: np.ndarray, start: int, n: int) -> int:
     """Bytes of the packet starting at pkt[start] (header, payload, checksum, a MAVLink 2 signature
     when flagged), read from its header: for splitting a stream pkt[:n]. 0 when pkt[start:n] is too
