@@ -23,7 +23,7 @@ from conftest import EXPERIMENTS, ROOT
 from rvzcli import api
 from rvzcli.cli import app
 from rvzcli.config.experiment import ExperimentError, override_text, to_toml
-from rvzcli.core.csvfiles import read_csv, rows_csv_text, to_csv_text, write_csv
+from rvzcli.core.csvfiles import float_rows_csv_text, read_csv, rows_csv_text, to_csv_text, write_csv
 from rvzcli.engine.loop import TIMESERIES_COLUMNS, ControllerChoice, simulate
 from rvzcli.reporting.logread import TlogError
 from rvzcli.studies.run_tables import metric_rows, metrics_frame, timeseries_frame, write_run_tables
@@ -125,6 +125,8 @@ def test_rows_written_with_the_csv_module_are_the_bytes_pandas_writes():
                           "t": pd.Series([r[1] for r in rows], dtype=str),
                           "m": pd.Series([r[2] for r in rows], dtype=object)})
     assert rows_csv_text(["f", "t", "m"], rows) == to_csv_text(frame)
+    float_rows = floats.reshape(-1, 5).tolist()  # the timeseries' fast path: rows of floats only
+    assert float_rows_csv_text(list("abcde"), float_rows) == rows_csv_text(list("abcde"), float_rows)
 
 
 def test_a_runs_tables_are_the_bytes_of_their_dataframes(tmp_path: Path, full_runs):

@@ -60,9 +60,17 @@ def rows_csv_text(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     return buffer.getvalue()
 
 
-def write_rows(header: Sequence[str], rows: Iterable[Sequence[Any]], path: Path) -> None:
-    """`rows_csv_text` written to `path` atomically, as `write_csv` does (no pandas import)."""
-    _write_atomically(path, lambda: rows_csv_text(header, rows))
+def float_rows_csv_text(header: Sequence[str], rows: Iterable[Sequence[float]]) -> str:
+    """`rows_csv_text` of rows whose cells are all Python floats (a timeseries), about a third
+    faster: each row joined from the floats' repr, which never needs quoting."""
+    text = rows_csv_text(header, ())
+    return text + "".join([",".join(map(float.__repr__, row)) + LINE_END for row in rows])
+
+
+def write_rows(header: Sequence[str], rows: Iterable[Sequence[Any]], path: Path, *, floats: bool = False) -> None:
+    """`rows_csv_text` written to `path` atomically, as `write_csv` does (no pandas import);
+    `floats`: every cell is a float (`float_rows_csv_text`)."""
+    _write_atomically(path, lambda: (float_rows_csv_text if floats else rows_csv_text)(header, rows))
 
 
 def _write_atomically(path: Path, text: Callable[[], str]) -> None:

@@ -26,6 +26,8 @@ def heading_enu_to_ned(psi_rad: float) -> float:
 @njit(cache=True, _nrt=False)
 def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[float, float, float]:
     """Bowring-style fixed-point iteration; 6 rounds reach float precision anywhere near the surface.
+    A round whose latitude equals its input's is a fixed point (n and h depend on the latitude only),
+    so the rounds left would repeat it: the loop stops there with the same bits (about 3 rounds).
     Latitude and longitude [deg] (math.degrees' factor), height [m]. `two` is 2.0, passed at run time
     so that `sin(lat) ** two` stays libm's pow, as CPython's `** 2` is (a constant would be folded
     into a product by the compiler, which rounds differently)."""
@@ -35,7 +37,9 @@ def _ecef_to_geodetic_deg(x: float, y: float, z: float, two: float) -> tuple[flo
     for _ in range(6):
         n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** two)
         h = p / math.cos(lat) - n
-        lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
+        previous, lat = lat, math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + h)))
+        if lat == previous:  # a fixed point: every later round would compute this same n, h and lat
+            break
     return lat * RAD_TO_DEG, math.atan2(y, x) * RAD_TO_DEG, h
 
 

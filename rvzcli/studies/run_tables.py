@@ -82,7 +82,7 @@ def write_run_tables(result: RunResult, run_dir: Path, extra_rows: Sequence[Metr
     columns = list(result.columns)
     order = [columns.index("time_s"), *(i for i, c in enumerate(columns) if c != "time_s")]  # the index first
     values = np.asarray(result.timeseries, dtype=np.float64).reshape(len(result.timeseries), len(columns))
-    write_rows([columns[i] for i in order], values[:, order].tolist(), run_dir / TIMESERIES_FILE)
+    write_rows([columns[i] for i in order], values[:, order].tolist(), run_dir / TIMESERIES_FILE, floats=True)
     write_rows(METRICS_COLUMNS, metric_rows(result, extra_rows), run_dir / METRICS_FILE)
 
 
