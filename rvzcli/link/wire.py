@@ -253,34 +253,41 @@ U8, F8, I8, I8_2 = nt.uint8[::1], nt.float64[::1], nt.int64[::1], nt.int64[:, ::
 i8, f8, b1, void = nt.int64, nt.float64, nt.boolean, nt.void
 
 
-def _crc_tables() -> tuple[np.ndarray, np.ndarray]:
-    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) tables: one byte at a time (CRC_TABLE), and
-    the second table of "slicing by two": two bytes c = c_low | c_high << 8 xored into the register
-    give CRC_TABLE[c_high] ^ CRC_TABLE2[c_low] (half the dependent table look-ups)."""
+def _crc_tables() -> tuple[np.ndarray, ...]:
+    """CRC-16/MCRF4XX (X.25, reflected polynomial 0x8408) tables for "slicing by four": CRC_TABLE
+    (one byte at a time) and CRC_TABLE2/3/4, the effect of a byte followed by one, two, three zero
+    bytes: four bytes b0..b3 fed to register c give, with v = c ^ (b0 | b1 << 8),
+    CRC_TABLE4[v & 0xFF] ^ CRC_TABLE3[v >> 8] ^ CRC_TABLE2[b2] ^ CRC_TABLE[b3] (four independent
+    look-ups instead of four dependent ones; pymavlink's byte loop in tests/test_wire.py is the reference)."""
     table = np.zeros(256, np.int64)
     for byte in range(256):
         crc = byte
         for _ in range(8):
             crc = (crc >> 1) ^ 0x8408 if crc & 1 else crc >> 1
         table[byte] = crc
-    second = np.array([(int(table[x]) >> 8) ^ int(table[int(table[x]) & 0xFF]) for x in range(256)], np.int64)
-    return table, second
+    tables = [table]
+    for _ in range(3):
+        last = tables[-1]
+        tables.append(np.array([(int(last[x]) >> 8) ^ int(table[int(last[x]) & 0xFF]) for x in range(256)], np.int64))
+    return tuple(tables)
 
 
-CRC_TABLE, CRC_TABLE2 = _crc_tables()
+CRC_TABLE, CRC_TABLE2, CRC_TABLE3, CRC_TABLE4 = _crc_tables()
 
 
 @njit(cache=True)
 def packet_crc(pkt: np.ndarray, end: int, crc_extra: int) -> int:
     """MAVLink's checksum of pkt[1:end] (the header after the magic byte, then the payload), then CRC_EXTRA."""
     crc = (0xFFFF >> 8) ^ CRC_TABLE[(0xFFFF ^ int(pkt[1])) & 0xFF]
-    i = 2  # then pairs from an even index: in a payload (at index 10) they lie inside 4-byte fields
-    while i + 1 < end:
-        pair = crc ^ (int(pkt[i]) | int(pkt[i + 1]) << 8)
-        crc = CRC_TABLE[(pair >> 8) & 0xFF] ^ CRC_TABLE2[pair & 0xFF]
-        i += 2
-    if i < end:
+    i = 2
+    while i + 3 < end:  # four bytes at a time
+        v = crc ^ (int(pkt[i]) | int(pkt[i + 1]) << 8)
+        crc = CRC_TABLE4[v & 0xFF] ^ CRC_TABLE3[(v >> 8) & 0xFF] ^ CRC_TABLE2[int(pkt[i + 2])] \
+            ^ CRC_TABLE[int(pkt[i + 3])]
+        i += 4
+    while i < end:
         crc = (crc >> 8) ^ CRC_TABLE[(crc ^ int(pkt[i])) & 0xFF]
+        i += 1
     return (crc >> 8) ^ CRC_TABLE[(crc ^ crc_extra) & 0xFF]
 
 
