@@ -52,11 +52,13 @@ def write_csv(frame: pd.DataFrame, path: Path, *, index: bool = False,
 def rows_csv_text(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     """The CSV text of a header and rows, as `to_csv_text` writes a frame of the same cells: floats
     by `repr` (`nan`, `inf`), None as `nan`, ints and strings as they are, minimal quoting, `\\n`."""
+    return _csv_lines([header]) + _csv_lines(row if None not in row else [NAN_TEXT if cell is None else cell
+                                                                       for cell in row] for row in rows)
+
+
+def _csv_lines(rows: Iterable[Sequence[Any]]) -> str:
     buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator=LINE_END, quoting=csv.QUOTE_MINIMAL)
-    writer.writerow(header)
-    writer.writerows(row if None not in row else [NAN_TEXT if cell is None else cell for cell in row]
-                     for row in rows)
+    csv.writer(buffer, lineterminator=LINE_END, quoting=csv.QUOTE_MINIMAL).writerows(rows)
     return buffer.getvalue()
 
 
@@ -84,10 +86,10 @@ def _write_atomically(path: Path, text: Callable[[], str]) -> None:
 
 
 def append_csv_row(path: Path, row: Sequence[Any]) -> None:
-    """Append one row (cells already formatted, or ints/strings) and flush it to the OS."""
-    import pandas as pd
-
-    text = to_csv_text(pd.DataFrame([list(row)], dtype=object), header=False)
+    """Append one row (cells already formatted, or ints/strings) and flush it to the OS: the line
+    `to_csv_text` writes for a one-row object frame, written with the csv module (a sweep appends
+    a row per run in its parent process; pandas' frame cost about 1 ms of it)."""
+    text = rows_csv_text((), [row]).removeprefix(LINE_END)  # (the empty header's line dropped)
     with path.open("a", encoding="utf-8", newline="") as f:
         f.write(text)
         f.flush()
