@@ -83,3 +83,19 @@ def test_the_program_keeps_its_exit_codes_and_one_line_errors(tmp_path: Path) ->
     usage = run("replay")  # the tlog argument is missing
     assert usage.returncode == 2 and len(usage.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_a_run_loads_the_compiled_engine_without_scipy_linalg(tmp_path: Path) -> None:
+    """numba's BLAS probe would import all of scipy.linalg (rvzcli.core.numba_start keeps it out); a
+    plug-in that does use np.dot still compiles, its dot product the same as numpy's."""
+    code = ("import dataclasses, sys\nimport numpy as np\nfrom numba import njit\n"
+            "from rvzcli.config.experiment import load_experiment\nfrom rvzcli.config.scenarios import scenario_path\n"
+            "from rvzcli.engine.loop import simulate\n"
+            "exp = load_experiment(scenario_path(1))\n"
+            "exp = dataclasses.replace(exp, sim=dataclasses.replace(exp.sim, duration_s=0.1))\n"
+            "assert simulate(exp, 'consensus').packets > 0\n"
+            "print('scipy.linalg' in sys.modules)\n"
+            "a = np.arange(3.0)\n"
+            "print(njit(lambda x: np.dot(x, x))(a) == np.dot(a, a))\n")
+    report = heavy_modules_after(code, tmp_path)
+    assert report["output"][-2:] == ["False", "True"]
