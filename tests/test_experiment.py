@@ -137,7 +137,8 @@ def refused(data: dict, **match: str) -> str:
 
 def with_value(data: dict, section: str, key: str, value: object, entry: int | None = None) -> dict:
     out = copy.deepcopy(data)
-    table = out.setdefault(section, {}) if entry is None else out[section][entry]  # ([sensors], [wind]: optional)
+    # optional sections ([sensors], [wind]; [field] with its least table)
+    table = out.setdefault(section, dict(OPTIONAL_TABLES.get(section, {}))) if entry is None else out[section][entry]
     if value is DELETE:
         del table[key]
     else:
@@ -146,6 +147,7 @@ def with_value(data: dict, section: str, key: str, value: object, entry: int | N
 
 
 DELETE = object()
+OPTIONAL_TABLES = {"field": {"preset": "forest"}}
 # (section as in scenario1.toml, its label in messages, the table's entry in the raw data)
 SINGLE_TABLES = [(s.name, "obstacles 1" if s.name == "obstacles" else s.name, 0 if s.array and
                   not s.table_allowed else None) for s in SCHEMA]
@@ -192,6 +194,8 @@ def test_the_schema_and_the_dataclasses_have_the_same_keys():
 
 def test_scenario1_sets_every_key_without_a_default():
     for name, _, entry in SINGLE_TABLES:
+        if name in OPTIONAL_TABLES:  # a section scenario1.toml does without, with a required key
+            continue
         if not section(name).required and name not in BASE:
             assert not any(k.required for k in section(name).keys), name  # an optional section: all defaults
             continue

@@ -9,6 +9,8 @@ import typer
 from rvzcli.cli import (
     bench_commands,
     design_commands,
+    environments_commands,
+    fly_commands,
     keys_commands,
     live_commands,
     robustness_commands,
@@ -27,11 +29,13 @@ app = typer.Typer(
 )
 run_commands.register(app)
 live_commands.register(app)
+fly_commands.register(app)
 telemetry_commands.register(app)
 design_commands.register(app)
 sweep_commands.register(app)
 robustness_commands.register(app)
 bench_commands.register(app)
+environments_commands.register(app)
 keys_commands.register(app)
 
 

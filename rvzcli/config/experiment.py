@@ -26,17 +26,34 @@ from typing import Any, NamedTuple, TypeVar
 
 import tomlkit
 
-from rvzcli.config.schema import SCHEMA, SECTIONS, BadValue, ControllerPlacement, Derived, Section
+from rvzcli.config import fields as obstacle_fields
+from rvzcli.config.schema import SCHEMA, SECTIONS, Autopilot, BadValue, ControllerPlacement, Derived, Section
 from rvzcli.config.schema import section as schema_section
 from rvzcli.core.errors import RvzError
 from rvzcli.core.frames import Geodetic
 from rvzcli.core.signals import Vec3
-from rvzcli.core.world import AvoidanceParams, Clearance, Obstacle
+from rvzcli.core.world import AvoidanceMethod, AvoidanceParams, Clearance, Obstacle, Shape
 
 __all__ = [
-    "SECTIONS", "AvoidanceParams", "Clearance", "ControllerIds", "Experiment", "ExperimentError", "Obstacle",
-    "UavSpec", "UgvSpec", "apply_overrides", "load_experiment", "load_raw", "parse_experiment",
-    "parse_experiment_data", "read_experiment_text", "require_one_pair", "to_toml",
+    "SECTIONS",
+    "AvoidanceMethod",
+    "AvoidanceParams",
+    "Clearance",
+    "ControllerIds",
+    "Experiment",
+    "ExperimentError",
+    "Obstacle",
+    "Shape",
+    "UavSpec",
+    "UgvSpec",
+    "apply_overrides",
+    "load_experiment",
+    "load_raw",
+    "parse_experiment",
+    "parse_experiment_data",
+    "read_experiment_text",
+    "require_one_pair",
+    "to_toml",
 ]
 
 _V = TypeVar("_V")
@@ -54,6 +71,9 @@ class SimSpec:
     epoch_unix_s: int
     divergence_distance_m: float
     seed: int | None = None  # None: 0 (left out of the file)
+    stuck_after_s: float = 0.0  # deadlock detection; 0: off
+    stuck_radius_m: float = 0.1
+    stuck_goal_distance_m: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +112,7 @@ class UavSpec:
     max_body_rate_rad_s: float | None = None
     motor_time_constant_s: float | None = None  # None: 0, no lag
     drag_coefficient_kg_s: float | None = None  # None: 0, no drag
+    autopilot: Autopilot | None = None  # whose flight modes (rvzcli.onboard.flight_modes); None: generic
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +127,7 @@ class UgvSpec:
     max_speed_m_s: float | None = None  # actuator limits (rvzcli.onboard.limits); None: none
     max_accel_m_s2: float | None = None
     max_yaw_rate_rad_s: float | None = None
+    autopilot: Autopilot | None = None  # whose flight modes (rvzcli.onboard.flight_modes); None: generic
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,6 +208,7 @@ SECTION_TYPES: dict[str, type] = {
     "sim": SimSpec, "link": LinkSpec, "uav": UavSpec, "ugv": UgvSpec, "rendezvous": RendezvousSpec,
     "obstacles": Obstacle, "avoidance": AvoidanceParams, "consensus": ConsensusSpec, "joint": JointSpec,
     "descent": DescentSpec, "home": Geodetic, "sensors": SensorsSpec, "wind": WindSpec,
+    "field": obstacle_fields.FieldSpec,
 }
 
 
@@ -397,7 +420,8 @@ def parse_experiment_data(data: Mapping[str, Any], source: str = "<data>") -> Ex
         raise ExperimentError(f"{source}: [rendezvous] point_m: z must be 0 (p_r is where the UGV meets the UAV "
                               f"on the ground), got {rendezvous.point_m[2]:g}")
     uavs, ugvs = _read_vehicles(data, rendezvous.point_m, source)
-    obstacles = [Obstacle(**values) for _, values in _read_section(data, "obstacles", source)]
+    obstacles = [_obstacle(values, label, source) for label, values in _read_section(data, "obstacles", source)]
+    obstacles += _field(data, uavs, ugvs, source)
     _check_obstacles(obstacles, uavs, ugvs, source)
     singles = {name: _read_single(data, name, source) for name in ("avoidance", "consensus", "joint", "descent",
                                                                     "home", "sensors", "wind")}
@@ -463,6 +487,53 @@ def _lands_on(value: int | None, ugv_ids: Sequence[int], label: str, source: str
     return value
 
 
+def _field(data: Mapping[str, Any], uavs: Sequence[tuple[str, UavSpec]], ugvs: Sequence[tuple[str, UgvSpec]],
+           source: str) -> list[Obstacle]:
+    """The obstacles of the [field] section, if the file has one (rvzcli.config.fields)."""
+    entries = _read_section(data, "field", source)
+    if not entries:
+        return []
+    spec = obstacle_fields.FieldSpec(**entries[0][1])
+    for key in ("radius_range_m", "height_range_m"):
+        low, high = getattr(spec, key)
+        if low > high:
+            raise _error(source, "field", key, f"the first entry is the least, got [{low:g}, {high:g}]")
+    region = spec.region_m
+    if region is not None and not (region[0] < region[2] and region[1] < region[3]):
+        raise _error(source, "field", "region_m", "must be [x_min, y_min, x_max, y_max] with x_min < x_max and "
+                     f"y_min < y_max, got {list(region)}")
+    starts = [u.position_m[:2] for _, u in uavs] + [g.position_m for _, g in ugvs]
+    points = [g.rendezvous_point_m[:2] for _, g in ugvs]
+    return obstacle_fields.generate(spec, starts, points, (ugvs[0][1].position_m, ugvs[0][1].rendezvous_point_m[:2]))
+
+
+_SHAPE_KEYS = {Shape.SPHERE: ("radius_m",), Shape.CYLINDER: ("radius_m", "height_m"),
+               Shape.BOX: ("size_m", "yaw_rad")}
+
+
+def _obstacle(values: dict[str, Any], label: str, source: str) -> Obstacle:
+    """One [[obstacles]] entry: the keys its shape needs are there, the others left out."""
+    shape = values["shape"]
+    for key in ("radius_m", "height_m", "size_m"):
+        if key in _SHAPE_KEYS[shape] and values[key] is None:
+            raise _error(source, label, key, f"missing key (a {shape.value} needs it)")
+        if key not in _SHAPE_KEYS[shape] and values[key] is not None:
+            raise _error(source, label, key, f"a {shape.value} has no {key} (a {shape.value} takes "
+                         f"{', '.join(_SHAPE_KEYS[shape])})")
+    if shape is not Shape.BOX and values["yaw_rad"] != 0.0:
+        raise _error(source, label, "yaw_rad", f"a {shape.value} has no yaw_rad (only a box does)")
+    return Obstacle(**values)
+
+
+def obstacle_distance(obstacle: Obstacle, p: Sequence[float]) -> float:
+    """The signed distance [m] from point p to the obstacle's surface at t = 0 (rvzcli.core.shapes)."""
+    if obstacle.shape is Shape.SPHERE:
+        return math.dist(p, obstacle.position_m) - obstacle.radius_m  # type: ignore[operator]
+    from rvzcli.core.shapes import row, surface  # numba: only for the shapes that need it
+
+    return float(surface.distance(row.obstacle_rows([obstacle])[0], *(float(c) for c in p))[0])
+
+
 def _check_obstacles(obstacles: Sequence[Obstacle], uavs: Sequence[tuple[str, UavSpec]],
                      ugvs: Sequence[tuple[str, UgvSpec]], source: str) -> None:
     """No obstacle may contain a vehicle's start (the virtual force is singular inside)."""
@@ -471,7 +542,7 @@ def _check_obstacles(obstacles: Sequence[Obstacle], uavs: Sequence[tuple[str, Ua
                for _, g in ugvs]
     for index, obstacle in enumerate(obstacles):
         for who, p in starts:
-            if math.dist(p, obstacle.position_m) <= obstacle.radius_m:
+            if obstacle_distance(obstacle, p) <= 0.0:
                 raise _error(source, f"obstacles {index + 1}", "position_m",
                              f"the obstacle already contains the {who}'s start {list(p)}")
 
@@ -604,6 +675,8 @@ def _table_of(exp: Experiment, declared: Section, spec: Any) -> dict[str, Any]:
         value = getattr(spec, key.name)
         if isinstance(key.default, Derived) and value == _derived_default(exp, declared.name, key.name):
             continue
+        if key.quiet and value == key.default:
+            continue
         table[key.name] = key.kind.to_toml(value)
     return table
 
@@ -621,7 +694,7 @@ def to_toml(exp: Experiment) -> str:
     each as [uav]/[ugv] tables, several as [[uav]]/[[ugv]] arrays; obstacles last."""
     doc = tomlkit.document()
     doc.add(tomlkit.comment(f"Resolved experiment as run by rvz (from {exp.source})."))
-    for declared in (*(s for s in SCHEMA if s.name != "obstacles"), schema_section("obstacles")):
+    for declared in (*(s for s in SCHEMA if s.name not in ("obstacles", "field")), schema_section("obstacles")):
         specs = _section_specs(exp, declared.name)
         if not declared.required and not declared.array and specs == (SECTION_TYPES[declared.name](),):
             continue  # an optional section at its defaults is left out, as the file may leave it out

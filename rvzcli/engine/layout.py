@@ -27,6 +27,7 @@ Globals = layout("Globals", [
     *(f"gust_filter_{i}" for i in range(3 * FILTER_SIZE)),  # rvzcli.models.wind Filter rows, u, v, w
     *(f"gust_state_{i}" for i in range(3 * GUST_STATES)),  # the filters' states
     *(f"sensors_{i}" for i in range(SENSORS_SIZE)),  # rvzcli.onboard.sensors.Sensors
+    "stuck_after_s", "stuck_radius_m", "stuck_goal_distance_m",  # deadlock detection; stuck_after_s 0: off
 ])
 GlobalInts = layout("GlobalInts", [
     "substeps", "heartbeat_every", "epoch_us", "write_tlog", "has_home",
@@ -37,11 +38,13 @@ GlobalInts = layout("GlobalInts", [
     "controller_autopilot", "vehicle_base_mode", "state_active", "mavlink_version", "frame", "severity",
     "text_length",
     "has_wind", "wind_key", "has_sensors",  # [wind], its random stream (rvzcli.core.rng); [sensors]
+    "moving_obstacles",  # 1: some obstacle moves (rvzcli.core.shapes.row.place at every step)
 ])
 GLOBAL_INTS = end(GlobalInts)
 TEXT_CAPACITY = 50  # STATUSTEXT carries 50 bytes
 
 RUNNING, LANDED, COLLISION, DIVERGED = 0, 1, 2, 3
+STUCK = 5  # rvzcli.engine.deadlock
 CONTROLLER_LOST = 4  # set by a lock-step live link (rvzcli.live.lockstep), never by the compiled rules
 ROW_COLUMNS = 21 + 14  # timeseries: rvzcli.engine.results.TIMESERIES_COLUMNS, then SENSOR_COLUMNS, WIND_COLUMNS
 GUST_FILTER, GUST_STATE, SENSORS = Globals.gust_filter_0, Globals.gust_state_0, Globals.sensors_0

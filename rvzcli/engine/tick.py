@@ -27,6 +27,9 @@ from rvzcli.control.base import UPDATE_TYPE, Command, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core.frames_compiled import enu_to_geodetic_deg, heading_enu_to_ned
 from rvzcli.core.numerics import hypot2, norm3, round_half_even
+from rvzcli.core.shapes import surface
+from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, place
+from rvzcli.engine import deadlock
 from rvzcli.engine.layout import (
     COLLISION,
     DIVERGED,
@@ -35,6 +38,7 @@ from rvzcli.engine.layout import (
     LANDED,
     RUNNING,
     SENSORS,
+    STUCK,
     ControllerInts,
     GlobalInts,
     Globals,
@@ -46,7 +50,7 @@ from rvzcli.engine.world import sample_world
 from rvzcli.link import wire
 from rvzcli.models import wind
 from rvzcli.models.dryden import FILTER_SIZE, GUST_STATES
-from rvzcli.onboard import failsafe, sensors, setpoint_checks, uav_autopilot, ugv_autopilot
+from rvzcli.onboard import failsafe, flight_modes, sensors, setpoint_checks, uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import KIND_UAV, REFUSED_FIRST, SENSORS_SIZE, VehicleFloats, VehicleInts
 
 DEG_E7, MM, CM_S, CDEG = 1e7, 1000.0, 100.0, 100.0
@@ -105,10 +109,10 @@ def time_boot_ms(t: float) -> int:
 
 
 @njit(cache=True, _nrt=False)
-def heartbeat(w, mav_type: int, autopilot: int, base_mode: int) -> None:  # type: ignore[no-untyped-def]
-    v, gi = w.values, w.gi
-    v[Hb.type], v[Hb.autopilot], v[Hb.base_mode], v[Hb.custom_mode] = mav_type, autopilot, base_mode, 0.0
-    v[Hb.system_status], v[Hb.mavlink_version] = gi[GlobalInts.state_active], gi[GlobalInts.mavlink_version]
+def heartbeat(w, mav_type: int, autopilot: int, base_mode: int, custom_mode: int, status: int) -> None:  # type: ignore[no-untyped-def]
+    v = w.values
+    v[Hb.type], v[Hb.autopilot], v[Hb.base_mode], v[Hb.custom_mode] = mav_type, autopilot, base_mode, custom_mode
+    v[Hb.system_status], v[Hb.mavlink_version] = status, w.gi[GlobalInts.mavlink_version]
 
 
 # ------------------------------------------------------------------------------- the vehicles
@@ -129,8 +133,10 @@ def vehicle_report(w, v: int, t: float, beat: bool, stamp: int) -> None:  # type
         px, py, pz, vx, vy, vz = sensors.measure(vf, vi, w.g[SENSORS:SENSORS + SENSORS_SIZE], ms, px, py, pz,
                                                  vx, vy, vz)
     seqs = w.vi[v]
-    if beat:
-        heartbeat(w, vi[VehicleInts.mav_type], w.gi[GlobalInts.vehicle_autopilot], w.gi[GlobalInts.vehicle_base_mode])
+    if beat:  # (rvzcli.onboard.flight_modes: a generic vehicle's is the one it always was)
+        autopilot, base, custom, status = flight_modes.heartbeat_fields(
+            vi, w.gi[GlobalInts.vehicle_base_mode], w.gi[GlobalInts.state_active])
+        heartbeat(w, vi[VehicleInts.mav_type], autopilot, base, custom, status)
         send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(seqs, VehicleInts.seq), stamp)
     a = w.values
     a[Lpn.time_boot_ms], a[Lpn.x], a[Lpn.y], a[Lpn.z], a[Lpn.vx], a[Lpn.vy], a[Lpn.vz] = \
@@ -205,18 +211,23 @@ def deliver_setpoint(w, n: int, signature_verdict: int) -> int:  # type: ignore[
     else:
         north, east, down = a[Spt.vx], a[Spt.vy], a[Spt.vz]
     stamp_ms = int(a[Spt.time_boot_ms])
+    mask, clock_ms, last_ms = int(a[Spt.type_mask]), vi[VehicleInts.clock_ms], vi[VehicleInts.last_setpoint_ms]
+    generic = vi[VehicleInts.autopilot] == flight_modes.GENERIC
+    if not generic:  # PX4 and ArduPilot take yaw and yaw rate (not followed) and ignore time_boot_ms
+        mask, clock_ms, last_ms = mask | flight_modes.YAW_BITS, -1, -1
     reason = setpoint_checks.refusal(
         signature_verdict, w.allowed[v, int(w.pkt[5])], int(a[Spt.coordinate_frame]), w.gi[GlobalInts.frame],
-        int(a[Spt.type_mask]), vi[VehicleInts.type_mask], north, east, down, stamp_ms,
-        vi[VehicleInts.clock_ms], vi[VehicleInts.last_setpoint_ms])
+        mask, vi[VehicleInts.type_mask], north, east, down, stamp_ms, clock_ms, last_ms)
     if reason != setpoint_checks.OBEY:
         vi[REFUSED_FIRST + reason - 1] += 1
         return -1
     vf[SP], vf[SP + 1], vf[SP + 2] = east, north, -down
     vi[VehicleInts.accepted] += 1
     vi[VehicleInts.has_setpoint] = 1
-    if vi[VehicleInts.clock_ms] >= 0 and stamp_ms < vi[VehicleInts.clock_ms]:
+    if generic and vi[VehicleInts.clock_ms] >= 0 and stamp_ms < vi[VehicleInts.clock_ms]:
         vi[VehicleInts.late] += 1
+    if not generic:  # taken: followed only while armed in OFFBOARD / GUIDED (the hold overrides it)
+        flight_modes.note_setpoint(vf, vi, vi[VehicleInts.clock_ms] / 1000.0)
     vi[VehicleInts.last_setpoint_ms] = stamp_ms
     return v
 
@@ -231,7 +242,8 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
     ci = w.ci[c]
     sysid, comp = ci[ControllerInts.system_id], ci[ControllerInts.component]
     if beat:
-        heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0)
+        heartbeat(w, w.gi[GlobalInts.controller_mav_type], w.gi[GlobalInts.controller_autopilot], 0, 0,
+                  w.gi[GlobalInts.state_active])
         send(w, w.hb_h, w.hb_t, sysid, comp, next_seq(ci, ControllerInts.seq), stamp)
     ms = time_boot_ms(t)
     targets, outs = w.targets[c], w.out[c]
@@ -261,6 +273,9 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int) -> 
             vf[FB + i] = outs[j, Command.feedback_x + i]
             vf[OA + i] = outs[j, Command.avoidance_x + i]
         vis[targets[j], VehicleInts.commanded] = 1
+        did = outs[j, Command.filter]
+        if did != 0.0:
+            vis[targets[j], VehicleInts.filtered if did == 1.0 else VehicleInts.filter_infeasible] += 1
 
 
 @njit(cache=True, _nrt=False)
@@ -399,7 +414,7 @@ def effort_terms(vf: np.ndarray, vi: np.ndarray) -> tuple:
 @njit(cache=True, _nrt=False)
 def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
     """The plants from tick k to tick k + 1 at step_s, with the metrics and the termination checks
-    (divergence, collision, landing, in that order) after every step. A pair whose UAV has landed is
+    (divergence, collision, landing, deadlock, in that order) after every step. A pair whose UAV has landed is
     frozen (the UAV sits on the deck; its metrics stop, as a single pair's do when its run ends)."""
     vf, vi, vp, g = w.vf, w.vi, w.vp, w.g
     dt, tick = g[Globals.step_s], g[Globals.tick_s]
@@ -417,6 +432,8 @@ def advance(w, k: int) -> int:  # type: ignore[no-untyped-def]
         for v in range(n):
             if live[v]:
                 step_vehicle(vf[v], vp[v], vi[v, VehicleInts.kind], dt, terms[v])
+        if w.gi[GlobalInts.moving_obstacles] != 0:
+            place(w.obstacles, t)
         code = check_termination(w, t)
         if code != RUNNING:
             return code
@@ -485,26 +502,33 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if abs(x) > bound or abs(y) > bound or abs(z) > bound:
             return finish(w, DIVERGED, v, -1, t)
     hit = check_clearance(vf, vi, w.minc, w.obstacles) if w.minc.shape[1] == w.obstacles.shape[0] else \
-        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs, w.g[Globals.largest_radius_m])
+        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs, w.g[Globals.largest_radius_m],
+                            w.gi[GlobalInts.moving_obstacles] != 0)
     if hit >= 0:
         n = vi.shape[0]
         return finish(w, COLLISION, hit % n, hit // n, t)
-    return check_landing(w, t)
+    code = check_landing(w, t)
+    if code == RUNNING and w.g[Globals.stuck_after_s] > 0.0:
+        stuck = deadlock.stuck_vehicle(w, t)
+        if stuck >= 0:
+            return finish(w, STUCK, stuck, -1, t)
+    return code
 
 
 @njit(cache=True, _nrt=False)
 def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray) -> int:
-    """Least clearances |p - p_o| - r (math.dist, as CPython) into minc; returns obstacle * n +
-    vehicle of the first collision in the order obstacles, then vehicles (the smallest such code), or -1."""
+    """Least clearances (the signed distance to each obstacle's surface: for a sphere |p - p_o| - r,
+    math.dist as CPython) into minc; returns obstacle * n + vehicle of the first collision in the order
+    obstacles, then vehicles (the smallest such code), or -1."""
     hit = -1
     n = vi.shape[0]
     for v in range(n):
         x, y, z = position(vf, vi, v)
         for i in range(obs.shape[0]):
-            ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3]
+            ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, ObstacleColumns.reach_m]
             dx = x - ox
-            # |dx| - r and then a plain square root (within 3 ulp of the exact norm) rule out the common
-            # cases, no new least clearance and no collision, without the exact norm's cost (a fleet has
+            # |dx| - reach and then a plain square root (within 3 ulp of the exact norm) rule out the common
+            # cases, no new least clearance and no collision, without the exact distance's cost (a fleet has
             # many vehicles far from most obstacles: the first test is one subtraction)
             lower = abs(dx) - r
             if lower >= minc[v, i] and lower >= 0.0:
@@ -513,7 +537,7 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
             if lower >= minc[v, i] and lower >= 0.0:
                 continue
-            c = norm3(dx, dy, dz) - r
+            c = obstacle_distance(obs[i], x, y, z)
             if c < minc[v, i]:
                 minc[v, i] = c
             if c < 0.0 and (hit < 0 or i * n + v < hit):
@@ -522,22 +546,32 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
 
 
 @njit(cache=True, _nrt=False)
+def obstacle_distance(row: np.ndarray, x: float, y: float, z: float) -> float:
+    """The signed distance [m] from (x, y, z) to an obstacle's surface: a sphere's |p - p_o| - r with
+    CPython's correctly rounded norm, the other shapes' by their distance functions."""
+    if row[ObstacleColumns.shape] == SPHERE:
+        return norm3(x - row[0], y - row[1], z - row[2]) - row[3]
+    return surface.distance(row, x, y, z)[0]
+
+
+@njit(cache=True, _nrt=False)
 def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray, order: np.ndarray,
-                        xs: np.ndarray, reach: float) -> int:
+                        xs: np.ndarray, reach: float, moving: bool) -> int:
     """Several pairs: each vehicle's least clearance to any obstacle (minc[v, 0]), and the first
     collision as check_clearance names it. Only obstacles whose x lies within the vehicle's least
-    clearance so far plus `reach` (the largest radius) can come closer: found by bisection in x (order / xs),
-    so the cost per step grows with the vehicles, not with vehicles x obstacles."""
+    clearance so far plus `reach` (the largest reach) can come closer: found by bisection in x (order / xs),
+    so the cost per step grows with the vehicles, not with vehicles x obstacles (moving obstacles: all)."""
     hit = -1
     n = vi.shape[0]
     for v in range(n):
         x, y, z = position(vf, vi, v)
         best = minc[v, 0]
-        lo = np.searchsorted(xs, x - (best + reach), side="left") if math.isfinite(best) else 0
-        hi = np.searchsorted(xs, x + (best + reach), side="right") if math.isfinite(best) else xs.shape[0]
+        bounded = math.isfinite(best) and not moving
+        lo = np.searchsorted(xs, x - (best + reach), side="left") if bounded else 0
+        hi = np.searchsorted(xs, x + (best + reach), side="right") if bounded else xs.shape[0]
         for j in range(lo, hi):
             i = order[j]
-            c = norm3(x - obs[i, 0], y - obs[i, 1], z - obs[i, 2]) - obs[i, 3]
+            c = obstacle_distance(obs[i], x, y, z)
             if c < minc[v, 0]:
                 minc[v, 0] = c
             if c < 0.0 and (hit < 0 or i * n + v < hit):
@@ -560,6 +594,7 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if abs(vf[a, 4] - z_land) < z_tol and hypot2(vf[a, 0] - vf[u, 0], vf[a, 2] - vf[u, 1]) < xy_tol:
             pi[p, PairInts.landed] = 1  # (the cheap test first)
             pf[p, PairFloats.landing_time_s] = t
+            flight_modes.touched_down(w.vi[a])
         else:
             remaining += 1
     if remaining == 0:
