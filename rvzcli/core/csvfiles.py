@@ -52,17 +52,27 @@ def write_csv(frame: pd.DataFrame, path: Path, *, index: bool = False,
 def rows_csv_text(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     """The CSV text of a header and rows, as `to_csv_text` writes a frame of the same cells: floats
     by `repr` (`nan`, `inf`), None as `nan`, ints and strings as they are, minimal quoting, `\\n`."""
+    return _csv_lines([header]) + _csv_lines(row if None not in row else [NAN_TEXT if cell is None else cell
+                                                                       for cell in row] for row in rows)
+
+
+def _csv_lines(rows: Iterable[Sequence[Any]]) -> str:
     buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator=LINE_END, quoting=csv.QUOTE_MINIMAL)
-    writer.writerow(header)
-    writer.writerows(row if None not in row else [NAN_TEXT if cell is None else cell for cell in row]
-                     for row in rows)
+    csv.writer(buffer, lineterminator=LINE_END, quoting=csv.QUOTE_MINIMAL).writerows(rows)
     return buffer.getvalue()
 
 
-def write_rows(header: Sequence[str], rows: Iterable[Sequence[Any]], path: Path) -> None:
-    """`rows_csv_text` written to `path` atomically, as `write_csv` does (no pandas import)."""
-    _write_atomically(path, lambda: rows_csv_text(header, rows))
+def float_rows_csv_text(header: Sequence[str], rows: Iterable[Sequence[float]]) -> str:
+    """`rows_csv_text` of rows whose cells are all Python floats (a timeseries), about a third
+    faster: each row joined from the floats' repr, which never needs quoting."""
+    text = rows_csv_text(header, ())
+    return text + "".join([",".join(map(float.__repr__, row)) + LINE_END for row in rows])
+
+
+def write_rows(header: Sequence[str], rows: Iterable[Sequence[Any]], path: Path, *, floats: bool = False) -> None:
+    """`rows_csv_text` written to `path` atomically, as `write_csv` does (no pandas import);
+    `floats`: every cell is a float (`float_rows_csv_text`)."""
+    _write_atomically(path, lambda: (float_rows_csv_text if floats else rows_csv_text)(header, rows))
 
 
 def _write_atomically(path: Path, text: Callable[[], str]) -> None:
@@ -76,10 +86,10 @@ def _write_atomically(path: Path, text: Callable[[], str]) -> None:
 
 
 def append_csv_row(path: Path, row: Sequence[Any]) -> None:
-    """Append one row (cells already formatted, or ints/strings) and flush it to the OS."""
-    import pandas as pd
-
-    text = to_csv_text(pd.DataFrame([list(row)], dtype=object), header=False)
+    """Append one row (cells already formatted, or ints/strings) and flush it to the OS: the line
+    `to_csv_text` writes for a one-row object frame, written with the csv module (a sweep appends
+    a row per run in its parent process; pandas' frame cost about 1 ms of it)."""
+    text = rows_csv_text((), [row]).removeprefix(LINE_END)  # (the empty header's line dropped)
     with path.open("a", encoding="utf-8", newline="") as f:
         f.write(text)
         f.flush()
