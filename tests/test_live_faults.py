@@ -30,6 +30,7 @@ from udp_peers import LOOPBACK, UAV, UAV_CTRL, UGV, UGV_CTRL, Peer, ScriptedCont
 from conftest import EXPERIMENTS, ROOT
 from rvzcli.cli import app
 from rvzcli.config.experiment import load_experiment
+from rvzcli.engine.layout import Globals
 from rvzcli.live.ownership import Owners, source_of
 from rvzcli.live.transport import LiveOptions, Pacing
 from rvzcli.live.udp import Direction, LinkAddress, UdpPort
@@ -82,9 +83,11 @@ NO_FAULTS = Faults()
 
 
 def fly(scenario: Path, run_dir: Path, to_server: Faults = NO_FAULTS, to_client: Faults = NO_FAULTS,
-        options: LiveOptions = OPTIONS, kill_after_s: float | None = None, competitor: bool = False) -> Flight:
+        options: LiveOptions = OPTIONS, kill_after_s: float | None = None, competitor: bool = False,
+        outage_at_s: float | None = None, outage_s: float = 3.0) -> Flight:
     """One lock-step run of the example controller through the proxy. `kill_after_s`: SIGKILL the
-    controller that long after the run's first packet; `competitor`: once the example commands both
+    controller once the run has simulated that long (simulated time: a quiet machine runs the whole
+    lock-step flight in a fraction of a wall-clock second); `competitor`: once the example commands both
     vehicles, a second controller with the same system ids sends its own setpoints (full acceleration
     east, full speed north) straight to serve, answering every tick."""
     run = start_run(load_experiment(scenario), run_dir, options)
@@ -92,12 +95,19 @@ def fly(scenario: Path, run_dir: Path, to_server: Faults = NO_FAULTS, to_client:
         controller = example(scenario, proxy.address)
         try:
             deadline = time.monotonic() + 30.0
-            while (kill_after_s is not None or competitor) and time.monotonic() < deadline:
+            while (kill_after_s is not None or competitor or outage_at_s is not None) \
+                    and time.monotonic() < deadline:
+                engine = getattr(run.transport, "run", None)
+                simulated_s = engine.world.g[Globals.end_s] if engine is not None else -1.0
+                if outage_at_s is not None and simulated_s >= outage_at_s and proxy.started is not None:
+                    now = time.monotonic() - proxy.started
+                    for direction in proxy.directions.values():
+                        direction.faults = dataclasses.replace(direction.faults, outage=(now, now + outage_s))
+                    break
                 if competitor and len(run.transport.owners.owner) == 2:
                     ScriptedController(run.address, wrong_answers, timeout_s=30.0).start()
                     break
-                if kill_after_s is not None and proxy.started is not None \
-                        and time.monotonic() - proxy.started >= kill_after_s:
+                if kill_after_s is not None and simulated_s >= kill_after_s:
                     break
                 time.sleep(0.002)
             if kill_after_s is not None:
@@ -184,9 +194,8 @@ def assert_same_flight(flight: Flight, fault_free: Flight) -> None:
 
 def test_an_outage_holds_the_vehicles_and_the_run_resumes_when_the_controller_is_back(scenario, fault_free,
                                                                                        tmp_path):
-    outage = Faults(outage=(0.3, 3.3))
     options = dataclasses.replace(OPTIONS, answer_timeout_s=0.5)
-    flight = fly(scenario, tmp_path / "run", outage, outage, options)
+    flight = fly(scenario, tmp_path / "run", options=options, outage_at_s=3.0)  # 3 s of wall clock from t = 3 s
     m, ref = flight.metrics, fault_free.metrics
     assert m["termination"] == "landed"
     # lost in the outage and found again; on a loaded machine one more answer can miss its timeout
@@ -208,7 +217,7 @@ def test_an_outage_holds_the_vehicles_and_the_run_resumes_when_the_controller_is
 
 def test_a_killed_controller_ends_the_run_as_controller_lost_never_unpaced(scenario, tmp_path):
     options = dataclasses.replace(OPTIONS, answer_timeout_s=0.5, lost_limit_s=2.0, speed=8.0)
-    flight = fly(scenario, tmp_path / "run", options=options, kill_after_s=0.3)
+    flight = fly(scenario, tmp_path / "run", options=options, kill_after_s=3.0)
     m = flight.metrics
     assert m["termination"] == "controller_lost"
     rows = flight.rows
