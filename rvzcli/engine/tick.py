@@ -48,6 +48,7 @@ from rvzcli.engine.layout import (
 )
 from rvzcli.engine.messages import Att, Gpi, Hb, Lpn, Spt, Text
 from rvzcli.engine.world import sample_world
+from rvzcli.engine.world_pointer import WorldPointer
 from rvzcli.link import wire
 from rvzcli.models import wind
 from rvzcli.models.dryden import FILTER_SIZE, GUST_STATES
@@ -736,7 +737,7 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
 
 # ------------------------------------------------------------------- compiled controllers
 
-WORLD_TYPE = numba.typeof(sample_world())
+WORLD_TYPE = WorldPointer(numba.typeof(sample_world()))
 
 
 @njit(nt.void(WORLD_TYPE, nt.int64, UPDATE_TYPE), cache=True, _nrt=False)

@@ -33,6 +33,7 @@ from rvzcli.engine.layout import (
     PairInts,
 )
 from rvzcli.engine.roster import Roster, instances, roster
+from rvzcli.engine.world_pointer import WorldRef
 from rvzcli.models import quadrotor, skid_steer
 from rvzcli.onboard import flight_modes, uav_autopilot, ugv_autopilot
 from rvzcli.onboard.state import (
@@ -89,8 +90,9 @@ class Vehicle:
 
 
 def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_call: int,
-                write_tlog: bool) -> tuple[World, list[Vehicle]]:
-    """The arrays of `exp`; `plugin` None: no controller in the process (rvz serve)."""
+                write_tlog: bool) -> tuple[WorldRef, list[Vehicle]]:
+    """The arrays of `exp` (compiled code reads them through one pointer: rvzcli.engine.world_pointer);
+    `plugin` None: no controller in the process (rvz serve)."""
     r = roster(exp)
     pairs = list(exp.pairs)
     ugvs = exp.ugv_order
@@ -145,7 +147,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
                       msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),
         build_channel(exp, streams, per_tick, n, record),
     )
-    return world, vehicles
+    return WorldRef(world, importable=True), vehicles
 
 
 def _separations(n: int, r: Roster) -> tuple[np.ndarray, np.ndarray]:
