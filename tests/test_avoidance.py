@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from rvzcli.control.avoidance import clearance, obstacle_rows, virtual_force
+from rvzcli.control.avoidance import ObstacleColumns, clearance, obstacle_rows, virtual_force
 from rvzcli.core.world import Obstacle
 
 OBSTACLE = Obstacle((1.0, 2.0, 0.0), 0.2)
@@ -70,3 +70,34 @@ def test_the_radius_clearance_acts_from_the_surface():
     p = (1.0 + 0.2 + 0.5, 2.0, 0.0)  # 0.5 m from the surface, 0.7 m from the centre
     d = 0.5
     assert force(p, paper=False)[0] == pytest.approx(FCR / d**2 * (1 / d - 1 / Q) * 0.7 / d, rel=1e-12)
+
+
+@pytest.mark.parametrize("paper", [True, False])
+def test_many_standing_obstacles_give_the_sum_over_all_of_them_to_the_bit(paper: bool):
+    """With WINDOWED_FROM or more obstacles that stand still, virtual_force looks only at those near
+    in x (the rows' index by x): its sum is the in-order sum over every obstacle, bit for bit, for
+    points near none, one, two and many (shapes too, and spheres of radius > 1, whose paper clearance
+    reaches r^2)."""
+    from rvzcli.control.avoidance import WINDOWED_FROM, ordered_force
+    from rvzcli.core.world import Shape
+
+    rng = np.random.default_rng(3)
+    obstacles = [Obstacle(tuple(rng.uniform(-8, 8, 3)), float(rng.uniform(0.1, 1.4))) for _ in range(40)]
+    obstacles += [Obstacle((2.0, 2.0, 1.0), 0.5, Shape.CYLINDER, height_m=2.0),
+                  Obstacle((-3.0, 1.0, 0.5), None, Shape.BOX, size_m=(1.0, 2.0, 1.0), yaw_rad=0.4)]
+    rows = np.ascontiguousarray(obstacle_rows(obstacles))
+    assert len(obstacles) >= WINDOWED_FROM and rows[0, ObstacleColumns.indexed] == 1.0
+    acting = []
+    for p in rng.uniform(-9, 9, (3000, 3)):
+        x, y, z = map(float, p)
+        windowed, every = virtual_force(x, y, z, rows, FCR, 2.0, paper), ordered_force(x, y, z, rows, FCR, 2.0, paper)
+        assert [repr(c) for c in windowed] == [repr(c) for c in every]
+        acting.append(sum(any(c != 0.0 for c in ordered_force(x, y, z, rows[i:i + 1], FCR, 2.0, paper))
+                          for i in range(len(obstacles))))
+    assert {0, 1, 2} <= set(acting) and max(acting) >= 3  # every case met
+
+
+def test_a_moving_obstacle_leaves_the_rows_unindexed():
+    rows = obstacle_rows([Obstacle((float(i), 0.0, 0.0), 0.2, velocity_m_s=(0.1 * (i == 3), 0.0, 0.0))
+                          for i in range(20)])
+    assert rows[0, ObstacleColumns.indexed] == 0.0  # virtual_force then sums over every obstacle, as they move

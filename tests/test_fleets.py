@@ -16,7 +16,7 @@ from conftest import EXPERIMENTS
 from rvzcli.analysis.fleet_linear import fleet_loop, initial_state
 from rvzcli.analysis.linear import consensus_loop, joint_loop
 from rvzcli.cli import app
-from rvzcli.config.experiment import Experiment, load_experiment, load_raw, parse_experiment_data
+from rvzcli.config.experiment import Experiment, load_experiment, load_raw, parse_experiment_data, to_toml
 from rvzcli.control import registry
 from rvzcli.control.base import Known
 from rvzcli.control.gains import lqr_gain
@@ -61,8 +61,15 @@ def test_every_uav_lands_on_its_slot_and_no_two_vehicles_touch(runs, name: str, 
     assert m.landing_time_s == max(p.landing_time_s for p in m.pairs)
     body = 2 * exp.avoidance.vehicle_radius_m
     assert m.separations and min(s.distance_m for s in m.separations) > body  # least separation > 0 throughout
-    pairs_measured = len(exp.uavs) + len(exp.ugvs)
-    assert len(m.separations) == pairs_measured * (pairs_measured - 1) // 2 - len(exp.uavs)
+    # the run's least first, then each vehicle's own least to any other (a UGV that carries every other
+    # vehicle has none): the run's is the least of these
+    names = [f"UAV {u.system_id}" for u in exp.uavs] + [f"UGV {g.system_id}" for g in exp.ugvs]
+    carried = {(f"UAV {u.system_id}", f"UGV {u.lands_on}") for u in exp.uavs}
+    measured = {a for a in names for b in names if a != b and (a, b) not in carried and (b, a) not in carried}
+    own = m.separations[1:]
+    assert sorted(s.first for s in own) == sorted(measured)
+    assert all((s.first, s.second) not in carried and (s.second, s.first) not in carried for s in own)
+    assert m.separations[0].distance_m == min(s.distance_m for s in own)
 
 
 def test_without_the_vehicles_virtual_force_the_crossing_paths_collide(runs):
@@ -207,14 +214,56 @@ def test_inspect_lists_every_system_and_plot_draws_every_vehicle(tmp_path):
     assert (tmp_path / "fleet.png").stat().st_size > 10_000
 
 
-def test_a_ugv_no_uav_lands_on_keeps_its_place_in_the_formation_from_its_neighbours_telemetry():
+def test_a_ugv_no_uav_lands_on_keeps_its_place_in_the_formation_from_its_neighbours_telemetry(tmp_path):
     """A fifth wheel: UGV 9 does not know p_r and carries no UAV; joined to UGV 3 on the graph, it
-    drives to p_r + [0, -3], 3 m from UGV 3's place, while the two UAVs land on UGV 3."""
+    drives to p_r + [0, -3], 3 m from UGV 3's place, while the two UAVs land on UGV 3. Its own rows in
+    metrics.csv (ugv9_...) agree with what its telemetry and setpoints in the tlog say, and rvz inspect
+    lists it."""
+    from pymavlink import mavutil
+
+    from rvzcli.reporting.series import extract_series
+    from rvzcli.studies.runs import read_metrics
+
     data = load_raw((EXPERIMENTS / "fleet-2-uavs-1-ugv.toml").read_text())
     data["ugv"].append({**data["ugv"][0], "system_id": 9, "position_m": [-3.0, -3.0], "knows_rendezvous": False,
                         "formation_offset_m": [0.0, -3.0]})
     data["consensus"]["ugv_graph"] = [[3, 9]]
-    m = simulate(parse_experiment_data(data), "consensus").metrics
-    assert m.termination is Termination.LANDED
-    between = {(s.first, s.second): s.distance_m for s in m.separations}[("UGV 3", "UGV 9")]
-    assert between == pytest.approx(3.0, abs=0.1)  # it closes in on its place from 5 m away
+    exp = parse_experiment_data(data)
+    path = tmp_path / "fifth-wheel.toml"
+    path.write_text(to_toml(exp))
+    run = tmp_path / "run"
+    runner = CliRunner()
+    result = runner.invoke(app, ["simulate", str(path), "-q", "--out", str(run)])
+    assert result.exit_code == 0, result.output
+    m = {k: float(v) for k, v in read_metrics(run).items() if k.startswith("ugv9_")}
+    assert read_metrics(run)["termination"] == "landed"
+    tracks = {t.system_id: t for t in extract_series(run / "run.tlog").tracks}
+    me, place = tracks[9].position_m, np.add(exp.rendezvous.point_m[:2], (0.0, -3.0))  # p_r + its offset
+    assert m["ugv9_final_ugv_to_rendezvous_m"] == pytest.approx(np.hypot(*(me[-1, :2] - place)), abs=0.01)
+    assert m["ugv9_final_ugv_to_rendezvous_m"] < 0.5  # it closed in on its place from 5 m away
+    assert m["ugv9_distance_ugv_m"] == pytest.approx(tracks[9].path_length_m()[-1], rel=0.01)
+    others = [np.linalg.norm(tracks[s].position_m - me * [1, 1, 0], axis=1) for s in (1, 2, 3)]  # a UGV at z = 0
+    assert m["ugv9_min_separation_m"] == pytest.approx(min(d.min() for d in others), abs=0.02)
+    clearance = min(np.linalg.norm(me[:, :2] - o.position_m[:2], axis=1).min() - o.radius_m for o in exp.obstacles)
+    assert m["ugv9_min_clearance_ugv_m"] == pytest.approx(clearance, abs=0.02)  # spheres; the UGV at z = 0
+    log, effort, last = mavutil.mavlink_connection(str(run / "run.tlog"), dialect="common"), 0.0, None
+    while (msg := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        if msg.target_system == 9:  # its command held for one tick (eq. 24, zero-order hold)
+            effort += (msg.vx ** 2 + msg.vy ** 2) * exp.link.tick_s
+            last = msg
+    assert last is not None and m["ugv9_effort_ugv_total"] == pytest.approx(effort, rel=0.01)
+    listed = runner.invoke(app, ["inspect", str(run / "run.tlog")])
+    assert listed.exit_code == 0 and any(line.startswith("system 9,") for line in listed.output.splitlines())
+
+
+def test_a_fleet_past_255_system_ids_is_refused_in_one_line(tmp_path):
+    """The ring's UGV controllers at [link] ugv_controller_id + 3 j: from 250, the third would be 256."""
+    text = (EXPERIMENTS / "fleet-4x4-ring.toml").read_text()
+    assert "ugv_controller_id = 102 " in text
+    path = tmp_path / "too-many.toml"
+    path.write_text(text.replace("ugv_controller_id = 102 ", "ugv_controller_id = 250 "))
+    result = CliRunner().invoke(app, ["simulate", str(path), "-q", "--out", str(tmp_path / "run")])
+    lines = result.output.strip().splitlines()
+    assert result.exit_code != 0 and len(lines) == 1 and "Traceback" not in result.output, result.output
+    assert lines[0].endswith("would be system id 256; MAVLink has 255 system ids per link"), lines
+    assert not (tmp_path / "run").exists()

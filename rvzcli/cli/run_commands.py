@@ -44,7 +44,8 @@ class ScenarioChoice(StrEnum):
 def resolve_experiment(experiment: Path | None, obstacles: ObstacleSet | None,
                        several_pairs: bool = False) -> Experiment:
     """An explicit file wins; otherwise the paper's scenario picked by the obstacle count. Only an
-    in-process `rvz simulate` flies several pairs (live links and serve take one)."""
+    `rvz simulate` (in-process, or streamed to ground stations over --link) flies several pairs (serve and
+    fly take one)."""
     from rvzcli.config.experiment import load_experiment, require_one_pair
     from rvzcli.config.scenarios import scenario_path
 
@@ -95,7 +96,7 @@ def simulate_command(
         from rvzcli.reporting.tables import run_summary
         from rvzcli.studies.runs import default_directory, execute_run, output_directory
 
-        exp = resolve_experiment(experiment, obstacles, several_pairs=link is None)
+        exp = resolve_experiment(experiment, obstacles, several_pairs=True)
         registry.get(controller)  # an unknown name or a broken plug-in file: one line, before anything is written
         warning = run_warning(exp, controller)
         if warning is not None:

@@ -308,9 +308,8 @@ class Experiment:
         """The UGVs in the engine's order: those that UAVs land on, in the order of their first UAV,
         then the others in the file's order (one UAV per UGV: the pairs' order)."""
         by_id = {g.system_id: g for g in self.ugvs}
-        order = list(dict.fromkeys(u.lands_on for u in self.uavs))
-        order += [g.system_id for g in self.ugvs if g.system_id not in order]
-        return tuple(by_id[i] for i in order)
+        carrying = dict.fromkeys(u.lands_on for u in self.uavs)
+        return tuple(by_id[i] for i in carrying) + tuple(g for g in self.ugvs if g.system_id not in carrying)
 
     @property
     def is_fleet(self) -> bool:

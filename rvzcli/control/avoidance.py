@@ -41,10 +41,55 @@ def repulsion_gain(d: float, fcr: float, q: float) -> float:
     return fcr / (d * d) * (1.0 / d - 1.0 / q) / d
 
 
+WINDOWED_FROM = 16  # obstacles from which virtual_force looks only at those near in x
+
+
 @njit(cache=True, _nrt=False)
 def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
                   paper_clearance: bool) -> tuple[float, float, float]:
-    """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q)."""
+    """u_oa of eq. (12) at (x, y, z), summed over the obstacles whose clearance d is in (0, q), in
+    the obstacles' order. Many standing obstacles (a fleet's): only those whose x lies within q plus
+    the largest force reach (ObstacleColumns.force_reach_m) can act, found by bisection on the rows'
+    index by x; the sum is the same to the bit (a term that does not act is +0.0, and two acting
+    terms add in either order alike; with a third acting, the sum is taken again in order)."""
+    n = obstacles.shape[0]
+    if n < WINDOWED_FROM or obstacles[0, ObstacleColumns.indexed] == 0.0:
+        return ordered_force(x, y, z, obstacles, fcr, q, paper_clearance)
+    half = (q + obstacles[0, ObstacleColumns.force_reach_m]) * (1.0 + 1e-12) + 1e-9
+    k = first_at_or_after(obstacles, x - half)
+    fx = fy = fz = 0.0
+    acting = 0
+    while k < n and obstacles[k, ObstacleColumns.sorted_x_m] <= x + half:
+        gx, gy, gz = obstacle_force(obstacles[int(obstacles[k, ObstacleColumns.by_x])], x, y, z, fcr, q,
+                                    paper_clearance)
+        if gx != 0.0 or gy != 0.0 or gz != 0.0:
+            acting += 1
+            if acting > 2:
+                return ordered_force(x, y, z, obstacles, fcr, q, paper_clearance)
+            fx += gx
+            fy += gy
+            fz += gz
+        k += 1
+    return fx, fy, fz
+
+
+@njit(cache=True, _nrt=False)
+def first_at_or_after(obstacles: np.ndarray, x: float) -> int:
+    """The first position k of the index by x whose obstacle's x is >= x (bisection)."""
+    lo, hi = 0, obstacles.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if obstacles[mid, ObstacleColumns.sorted_x_m] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, _nrt=False)
+def ordered_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: float, q: float,
+                  paper_clearance: bool) -> tuple[float, float, float]:
+    """Eq. (12) summed over every obstacle in the obstacles' order."""
     fx = fy = fz = 0.0
     for i in range(obstacles.shape[0]):
         gx, gy, gz = obstacle_force(obstacles[i], x, y, z, fcr, q, paper_clearance)

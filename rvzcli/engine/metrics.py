@@ -47,6 +47,45 @@ class Separation:
     time_s: float
 
 
+@dataclass(frozen=True, slots=True)
+class UgvMetrics:
+    """A UGV that no UAV lands on (it is in no pair): the figures a pair's rows give its UGV, as
+    metrics.csv rows with the prefix ugvN_ (N its system id)."""
+
+    system_id: int
+    effort_controller: float  # eq. (24) on its controller's own term, over the whole run [m^2/s]
+    effort_total: float  # eq. (24) on its applied command [m^2/s]
+    distance_m: float  # path length [m]
+    final_to_place_m: float  # horizontal distance at the end to its place p_r + formation_offset_m [m]
+    min_clearance_m: float  # least clearance to any obstacle over the run [m] (inf: no obstacle)
+    min_separation_m: float  # least distance to any other vehicle [m] (inf: none measured)
+    limits: tuple[tuple[str, float, str], ...] = ()  # with actuator limits: (metric, time active [s], what)
+    safety_filter: tuple[int, int] | None = None  # link ticks: the filter changed its command, infeasible
+
+    def rows(self) -> list[Metric]:
+        """Its rows, named as a pair's rows name its UGV's."""
+        rows = [
+            Metric("effort_ugv_controller", self.effort_controller, "m^2/s",
+                   "eq. (24) on the UGV controller's own term (u_g), until the end of the run"),
+            Metric("effort_ugv_total", self.effort_total, "m^2/s",
+                   "eq. (24) on the UGV's applied command u_g + u_oa (eq. 18), until the end of the run"),
+            Metric("distance_ugv_m", self.distance_m, "m", "path length of the UGV"),
+            Metric("final_ugv_to_rendezvous_m", self.final_to_place_m, "m",
+                   "horizontal distance from the UGV to its place p_r + formation_offset_m at the end"),
+            Metric("min_clearance_ugv_m", self.min_clearance_m, "m",
+                   "least |p_g - p_o| - r over the run and every obstacle (UGV at z = 0; inf: no obstacle)"),
+            Metric("min_separation_m", self.min_separation_m, "m",
+                   "least distance from the UGV to any other vehicle over the run"),
+        ]
+        if self.safety_filter is not None:
+            rows += [Metric("ugv_filtered_ticks", self.safety_filter[0], "ticks",
+                            "link ticks in which the safety filter changed the UGV's command"),
+                     Metric("ugv_filter_infeasible_ticks", self.safety_filter[1], "ticks",
+                            "link ticks in which the filter had no solution: the UGV stopped")]
+        rows += [Metric(name, value, "s", f"time {text}") for name, value, text in self.limits]
+        return [Metric(f"ugv{self.system_id}_{m.name}", m.value, m.unit, m.description) for m in rows]
+
+
 @dataclass(slots=True)
 class RunMetrics:
     termination: Termination
@@ -70,24 +109,33 @@ class RunMetrics:
     pairs: tuple[RunMetrics, ...] = ()  # several pairs: each pair's own metrics (this object is the run's)
     clearance_to_any: bool = False  # min_clearance_* hold one value, to the nearest obstacle (several pairs)
     safety_filter: tuple[int, int, int, int] | None = None  # link ticks: UGV changed, infeasible; UAV the same
-    separations: tuple[Separation, ...] = ()  # several pairs: every two vehicles', the closest first
+    separations: tuple[Separation, ...] = ()  # several pairs: the run's least, then each vehicle's, closest first
     limits: tuple[tuple[str, float, str], ...] = ()  # with actuator limits: (metric, time active [s], what)
+    ugvs: tuple[UgvMetrics, ...] = ()  # fleets: the UGVs that no UAV lands on (in no pair), in the file's order
 
     def rows(self) -> list[Metric]:
         """metrics.csv's rows: one pair's as they always were; several pairs: the run's, then each
-        pair's with the prefix pairN_ (N from 1, in the order of the file's UAVs)."""
-        if not self.pairs:
-            return self.pair_rows()
-        rows = self.pair_rows()[:3]
-        if self.separations:
-            s = self.separations[0]
-            rows += [Metric("min_separation_m", s.distance_m, "m",
-                            f"least distance between two vehicles ({s.first} and {s.second}), a UAV and the UGV it "
-                            "lands on apart"),
-                     Metric("min_separation_time_s", s.time_s, "s", "when that least distance occurred")]
+        pair's with the prefix pairN_ (N from 1, in the order of the file's UAVs), then each UGV's that
+        no UAV lands on with the prefix ugvN_ (N its system id)."""
+        if not self.pairs:  # one pair (with UGVs no UAV lands on: their rows after the pair's)
+            return self.pair_rows() + (self.separation_rows() + [r for u in self.ugvs for r in u.rows()]
+                                       if self.ugvs else [])
+        rows = self.pair_rows()[:3] + self.separation_rows()
         for i, pair in enumerate(self.pairs):
             rows += [Metric(f"pair{i + 1}_{m.name}", m.value, m.unit, m.description) for m in pair.pair_rows()]
+        for ugv in self.ugvs:
+            rows += ugv.rows()
         return rows
+
+    def separation_rows(self) -> list[Metric]:
+        """The run's least distance between two vehicles and when (none measured: no rows)."""
+        if not self.separations:
+            return []
+        s = self.separations[0]
+        return [Metric("min_separation_m", s.distance_m, "m",
+                       f"least distance between two vehicles ({s.first} and {s.second}), a UAV and the UGV it "
+                       "lands on apart"),
+                Metric("min_separation_time_s", s.time_s, "s", "when that least distance occurred")]
 
     def pair_rows(self) -> list[Metric]:
         nan = math.nan

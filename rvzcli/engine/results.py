@@ -26,7 +26,7 @@ from rvzcli.engine.layout import (
     PairFloats,
     PairInts,
 )
-from rvzcli.engine.metrics import RunMetrics, Separation, Termination
+from rvzcli.engine.metrics import RunMetrics, Separation, Termination, UgvMetrics
 from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
 if TYPE_CHECKING:
@@ -149,14 +149,18 @@ def termination_of(w: World) -> Termination:
 
 def build_result(run: EngineRun, controller: str, termination: Termination, end_s: float) -> RunResult:
     w = run.world
-    pairs = [_pair_metrics(run, p, termination, end_s) for p in range(w.pi.shape[0])]
+    starts = _descent_starts(w)
+    pairs = [_pair_metrics(run, p, termination, end_s, starts.get(p)) for p in range(w.pi.shape[0])]
     if len(pairs) == 1:
         metrics = pairs[0]
+        metrics.ugvs = lone_ugvs(run, termination)
+        metrics.separations = separations(run) if metrics.ugvs else ()
     else:
         landings = [p.landing_time_s for p in pairs]
         last = max(landings) if all(t is not None for t in landings) else None  # type: ignore[type-var]
         metrics = RunMetrics(termination, end_s, last, None, *([math.nan] * 10), (), (),
-                             collision=_collision(run), pairs=tuple(pairs), separations=separations(run))
+                             collision=_collision(run), pairs=tuple(pairs), separations=separations(run),
+                             ugvs=lone_ugvs(run, termination))
     metrics.detail = _detail(run, termination, end_s, controller)
     stats = vehicle_stats(run)
     extra = extra_columns(run.exp)
@@ -215,7 +219,8 @@ def _rows(run: EngineRun, pairs: int, extra: tuple[str, ...]) -> np.ndarray:
     return numbered
 
 
-def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float) -> RunMetrics:
+def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float,
+                  descent_start_s: float | None) -> RunMetrics:
     w = run.world
     a, g = int(w.pi[p, PairInts.uav]), int(w.pi[p, PairInts.ugv])
     ua, ug = w.vf[a], w.vf[g]
@@ -223,10 +228,10 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
     pa, pg = (float(ua[0]), float(ua[2]), float(ua[4])), (float(ug[0]), float(ug[1]), 0.0)
     finite = termination not in (Termination.DIVERGED, Termination.UNREPRESENTABLE)
     landing = float(w.pf[p, PairFloats.landing_time_s])
-    n_obs = len(run.exp.obstacles)
+    n_obs = len(run.exp.obstacles) if w.pi.shape[0] == 1 else 1  # several pairs: to any obstacle (inf: none)
     return RunMetrics(
         termination=termination, end_time_s=end_s, landing_time_s=None if math.isnan(landing) else landing,
-        descent_start_s=_descent_start(w, p),
+        descent_start_s=descent_start_s,
         effort_ugv_controller=float(ug[VehicleFloats.effort_controller]),
         effort_ugv_total=float(ug[VehicleFloats.effort_total]),
         effort_uav_controller=float(ua[VehicleFloats.effort_controller]),
@@ -243,14 +248,47 @@ def _pair_metrics(run: EngineRun, p: int, termination: Termination, end_s: float
     )
 
 
+def lone_ugvs(run: EngineRun, termination: Termination) -> tuple[UgvMetrics, ...]:
+    """The metrics of each UGV that no UAV lands on (in no pair), in the engine's order (the file's)."""
+    w, exp = run.world, run.exp
+    finite = termination not in (Termination.DIVERGED, Termination.UNREPRESENTABLE)
+    specs = {g.system_id: g for g in exp.ugvs}
+    limits = has_limits(exp)
+    cbf = exp.avoidance.method is not AvoidanceMethod.VIRTUAL_FORCE
+    out = []
+    for v in run.vehicles:
+        if v.kind == KIND_UAV or v.pair >= 0:
+            continue
+        ug, vi = w.vf[v.index], w.vi[v.index]
+        place = specs[v.system_id].slot_m
+        texts = [text for _, text in UGV_LIMIT_METRICS]
+        out.append(UgvMetrics(
+            v.system_id, float(ug[VehicleFloats.effort_controller]), float(ug[VehicleFloats.effort_total]),
+            float(ug[VehicleFloats.distance_m]),
+            math.hypot(float(ug[0]) - place[0], float(ug[1]) - place[1]) if finite else math.nan,
+            float(np.min(w.minc[v.index])), float(w.sep[v.index, 0]),
+            tuple(zip(LIMIT_METRIC_NAMES[3:], (float(ug[VehicleFloats.limited_0_s + i]) for i in range(3)), texts,
+                      strict=True)) if limits else (),
+            (int(vi[VehicleInts.filtered]), int(vi[VehicleInts.filter_infeasible])) if cbf else None))
+    return tuple(out)
+
+
 def separations(run: EngineRun) -> tuple[Separation, ...]:
-    """Every two vehicles' least separation over the run and when, the closest first (a UAV and the
-    UGV it lands on are not measured)."""
+    """The run's least separation between two vehicles and when (a UAV and the UGV it lands on are
+    not measured), then each vehicle's least separation to any other (that vehicle named first), the
+    closest first; empty when no two vehicles were measured."""
     w, vs = run.world, run.vehicles
-    out = [Separation(f"{vs[i].name.upper()} {vs[i].system_id}", f"{vs[j].name.upper()} {vs[j].system_id}",
-                      float(w.sep[i, j]), float(w.sep_t[i, j]))
-           for i in range(len(vs)) for j in range(i + 1, len(vs)) if math.isfinite(w.sep[i, j])]
-    return tuple(sorted(out, key=lambda s: s.distance_m))
+    n = len(vs)
+
+    def name(v: int) -> str:
+        return f"{vs[v].name.upper()} {vs[v].system_id}"
+
+    sep, who = w.sep, w.sep_who
+    if not math.isfinite(sep[n, 0]):
+        return ()
+    own = sorted((Separation(name(v), name(int(who[v, 0])), float(sep[v, 0]), float(sep[v, 1]))
+                  for v in range(n) if math.isfinite(sep[v, 0])), key=lambda s: s.distance_m)
+    return (Separation(name(int(who[n, 0])), name(int(who[n, 1])), float(sep[n, 0]), float(sep[n, 1])), *own)
 
 
 def _limit_times(ua: np.ndarray, ug: np.ndarray) -> tuple[tuple[str, float, str], ...]:
@@ -261,15 +299,21 @@ def _limit_times(ua: np.ndarray, ug: np.ndarray) -> tuple[tuple[str, float, str]
     return tuple(zip(LIMIT_METRIC_NAMES, values, texts, strict=True))
 
 
-def _descent_start(w: World, p: int) -> float | None:
+def _descent_starts(w: World) -> dict[int, float | None]:
+    """Per pair whose UAV a descending controller commands, the time its descent started (None: never)."""
     from rvzcli.control.descent import Memory  # numba: this module stays light to import
 
-    for c in range(w.ci.shape[0]):
-        k = p - int(w.ci[c, ControllerInts.first_descent])
-        if w.ci[c, ControllerInts.descends] != 0 and 0 <= k < w.ci[c, ControllerInts.descents]:
-            started = float(w.memory[c, k * int(w.ci[c, ControllerInts.memory_block]) + Memory.started_s])
-            return None if math.isnan(started) else started
-    return None
+    starts: dict[int, float | None] = {}
+    ci, memory = w.ci, w.memory
+    for c in range(ci.shape[0]):
+        if ci[c, ControllerInts.descends] == 0:
+            continue
+        first, block = int(ci[c, ControllerInts.first_descent]), int(ci[c, ControllerInts.memory_block])
+        for k in range(int(ci[c, ControllerInts.descents])):
+            if first + k not in starts:  # the first controller that commands it
+                started = float(memory[c, k * block + Memory.started_s])
+                starts[first + k] = None if math.isnan(started) else started
+    return starts
 
 
 def _collision(run: EngineRun) -> str | None:

@@ -435,28 +435,114 @@ def finish(w, code: int, who: int, obstacle: int, t: float, other: int = -1) -> 
 
 @njit(cache=True, _nrt=False)
 def check_separations(w, t: float) -> int:  # type: ignore[no-untyped-def]
-    """Every two vehicles' least separation |p_i - p_j| (3-D, true states; a UGV at z = 0) and when,
-    into w.sep / w.sep_t (a UAV and the UGV it lands on are not measured: NaN); COLLISION when two
-    bodies touch (closer than 2 [avoidance] vehicle_radius_m), the first such two in index order."""
-    vf, vi, sep, when = w.vf, w.vi, w.sep, w.sep_t
+    """Each vehicle's least separation |p_i - p_j| to any other (3-D, true states; a UGV at z = 0),
+    with whom and when, and the run's least (the two vehicles, when) into w.sep / w.sep_who (layout in
+    rvzcli.engine.world); a UAV and the UGV it lands on are not measured. COLLISION when two bodies
+    touch (closer than 2 [avoidance] vehicle_radius_m), the first such two in index order.
+
+    A sweep over the vehicles sorted by x (w.vorder, kept sorted by insertion: they move little per
+    tick): vehicle i only looks at those within max(its least so far, touch) in x, since a pair farther
+    apart in x can set neither's least (nor the run's, which is no larger) and cannot touch. The
+    tick's results are applied after the sweep, so they do not depend on its order: per vehicle the
+    nearest (the lowest partner on a tie), for the run the least of (distance, i, j); the run's least
+    and when are then exactly those of every pair's least kept and the closest pair taken first."""
+    sep, who, pos, order = w.sep, w.sep_who, w.vpos, w.vorder
     touch = 2.0 * w.g[Globals.vehicle_radius_m]
-    n = vi.shape[0]
+    n = w.vi.shape[0]
+    if n == 2 and w.pi.shape[0] == 1:
+        return RUNNING  # one pair: nothing to measure
+    sort_by_x(w, n)
+    collided = False
+    for a in range(n):
+        i = order[a]
+        bound = max(sep[i, 0], touch)
+        for b in range(a + 1, n):  # ahead in x
+            j = order[b]
+            if pos[j, 0] - pos[i, 0] > bound:
+                break
+            collided |= measure_pair(w, i, j, touch)
+        for b in range(a - 1, -1, -1):  # behind: the pairs i needs that j (nearer its own least) skipped
+            j = order[b]
+            dx = pos[i, 0] - pos[j, 0]
+            if dx > bound:
+                break
+            if dx > max(sep[j, 0], touch):
+                collided |= measure_pair(w, i, j, touch)
+    if collided:
+        return first_touch(w, t, touch)
+    for v in range(n + 1):
+        d, other = sep[v, 2], who[v, 2]
+        if d < sep[v, 0] or (v == n and d == sep[v, 0] and before(other, who[v, 3], who[v, 0], who[v, 1])):
+            sep[v, 0], sep[v, 1], who[v, 0], who[v, 1] = d, t, other, who[v, 3]
+        sep[v, 2], who[v, 2], who[v, 3] = math.inf, -1, -1
+    return RUNNING
+
+
+@njit(cache=True, _nrt=False)
+def sort_by_x(w, n: int) -> None:  # type: ignore[no-untyped-def]
+    """The vehicles' positions into w.vpos and w.vorder re-sorted by x (insertion: nearly sorted)."""
+    pos, order, vf, vi = w.vpos, w.vorder, w.vf, w.vi
+    for v in range(n):
+        pos[v, 0], pos[v, 1], pos[v, 2] = position(vf, vi, v)
+    for a in range(1, n):
+        v = order[a]
+        x = pos[v, 0]
+        b = a - 1
+        while b >= 0 and pos[order[b], 0] > x:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = v
+
+
+@njit(cache=True, _nrt=False)
+def not_measured(w, i: int, j: int) -> bool:  # type: ignore[no-untyped-def]
+    """A UAV and the UGV it lands on (UAV v is pair v's)."""
+    uavs = w.pi.shape[0]
+    return (i < uavs and w.pi[i, PairInts.ugv] == j) or (j < uavs and w.pi[j, PairInts.ugv] == i)
+
+
+@njit(cache=True, _nrt=False)
+def measure_pair(w, i: int, j: int, touch: float) -> bool:  # type: ignore[no-untyped-def]
+    """Vehicles i and j at this tick: their distance offered to each one's and to the run's candidate
+    (w.sep[:, 2], w.sep_who[:, 2:]); whether their bodies touch."""
+    if not_measured(w, i, j):
+        return False
+    sep, who, pos = w.sep, w.sep_who, w.vpos
+    dx, dy, dz = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2]
+    if math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) > max(sep[i, 0], sep[j, 0], touch):
+        return False  # (a plain root is within 3 ulp of the exact norm, computed only when it matters)
+    d = norm3(dx, dy, dz)
+    for v, other in ((i, j), (j, i)):
+        if d < sep[v, 2] or (d == sep[v, 2] and other < who[v, 2]):
+            sep[v, 2], who[v, 2] = d, other
+    lo, hi, n = min(i, j), max(i, j), w.vi.shape[0]
+    if d < sep[n, 2] or (d == sep[n, 2] and before(lo, hi, who[n, 2], who[n, 3])):
+        sep[n, 2], who[n, 2], who[n, 3] = d, lo, hi
+    return d < touch
+
+
+@njit(cache=True, _nrt=False)
+def before(i: int, j: int, k: int, m: int) -> bool:
+    """Pair (i, j) comes before pair (k, m) in index order."""
+    return i < k or (i == k and j < m)
+
+
+@njit(cache=True, _nrt=False)
+def first_touch(w, t: float, touch: float) -> int:  # type: ignore[no-untyped-def]
+    """The tick in which bodies touch, measured pair by pair in index order up to the first two that
+    touch (the tick's later pairs are not counted: the run ends there)."""
+    sep, who, pos = w.sep, w.sep_who, w.vpos
+    n = w.vi.shape[0]
     for i in range(n):
-        xi, yi, zi = position(vf, vi, i)
         for j in range(i + 1, n):
-            best = sep[i, j]
-            if math.isnan(best):
+            if not_measured(w, i, j):
                 continue
-            xj, yj, zj = position(vf, vi, j)
-            dx = xi - xj
-            if abs(dx) >= best and abs(dx) >= touch:  # |p_i - p_j| >= |dx|: no new least, no touch
-                continue
-            dy, dz = yi - yj, zi - zj
-            if math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) >= max(best, touch):
-                continue  # (a plain root is within 3 ulp of the exact norm, computed only when it matters)
-            d = norm3(dx, dy, dz)
-            if d < sep[i, j]:
-                sep[i, j], when[i, j] = d, t
+            d = norm3(pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2])
+            for v, other in ((i, j), (j, i)):
+                if d < sep[v, 0]:
+                    sep[v, 0], sep[v, 1], who[v, 0] = d, t, other
+            if d < sep[n, 0] or (d == sep[n, 0] and before(i, j, who[n, 0], who[n, 1])):
+                sep[n, 0], sep[n, 1], who[n, 0], who[n, 1] = d, t, i, j
             if d < touch:
                 return finish(w, COLLISION, i, -1, t, j)
     return RUNNING
@@ -691,7 +777,9 @@ def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: n
     """Several pairs: each vehicle's least clearance to any obstacle (minc[v, 0]), and the first
     collision as check_clearance names it. Only obstacles whose x lies within the vehicle's least
     clearance so far plus `reach` (the largest reach) can come closer: found by bisection in x (order / xs),
-    so the cost per step grows with the vehicles, not with vehicles x obstacles (moving obstacles: all)."""
+    so the cost per step grows with the vehicles, not with vehicles x obstacles (moving obstacles: all);
+    of those, a lower bound (the plain root less the obstacle's reach) rules out most without the
+    exact distance."""
     hit = -1
     n = vi.shape[0]
     for v in range(n):
@@ -702,6 +790,10 @@ def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: n
         hi = np.searchsorted(xs, x + (best + reach), side="right") if bounded else xs.shape[0]
         for j in range(lo, hi):
             i = order[j]
+            dx, dy, dz = x - obs[i, 0], y - obs[i, 1], z - obs[i, 2]
+            lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - obs[i, ObstacleColumns.reach_m]
+            if lower >= minc[v, 0] and lower >= 0.0:
+                continue  # no new least, no collision (as in check_clearance), without the exact distance
             c = obstacle_distance(obs[i], x, y, z)
             if c < minc[v, 0]:
                 minc[v, 0] = c

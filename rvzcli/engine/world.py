@@ -59,7 +59,7 @@ World = namedtuple("World", [
     "ci", "heard", "targets", "known", "cparams", "memory", "out",
     "listen_start", "listen_ctrl", "listen_slot",
     "pi", "pf", "g", "gi", "plane", "text",
-    "tbuf", "rows", "pkt", "values", "live", "terms", "sep", "sep_t",
+    "tbuf", "rows", "pkt", "values", "live", "terms", "sep", "sep_who", "vorder", "vpos",
     "hb_h", "hb_t", "lpn_h", "lpn_t", "att_h", "att_t", "gpi_h", "gpi_t", "spt_h", "spt_t", "st_h", "st_t",
     "ch",
 ])
@@ -69,8 +69,10 @@ obstacle: order / xs, the obstacles' indices and x sorted by x, find the near on
 heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, memory, out; who hears
 whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
-pkt and values (a packet and its values), live and terms (per vehicle, for advance); sep / sep_t (per
-two vehicles i < j, their least separation and when; NaN: a UAV and the UGV it lands on); the wire layouts
+pkt and values (a packet and its values), live and terms (per vehicle, for advance); sep / sep_who (rows
+0 .. n - 1 per vehicle: its least separation to any other [m], when [s], this tick's candidate; whom, -,
+the candidate's; row n the run's: least, when, candidate; its two vehicles i < j, the candidate's),
+vorder / vpos (the vehicles sorted by x, their positions: tick.check_separations); the wire layouts
 of the six messages (header, table); ch, the link's delay and loss with its packets in flight
 (rvzcli.engine.channel.Channel). The compiled tick allocates nothing: every array is here."""
 
@@ -142,7 +144,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         ci, heard, targets, np.full((n_ctrl, slots, len(Known)), math.nan), cparams, memory,
         np.zeros((n_ctrl, slots, len(Command))), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
         tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
-        np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)), *_separations(n, r),
+        np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)), *_separations(n),
         *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
                       msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),
         build_channel(exp, streams, per_tick, n, record),
@@ -150,12 +152,12 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     return WorldRef(world, importable=True), vehicles
 
 
-def _separations(n: int, r: Roster) -> tuple[np.ndarray, np.ndarray]:
-    """Least separations (inf until measured; NaN: a UAV and its UGV, not measured) and their times."""
-    sep, when = np.full((n, n), math.inf), np.full((n, n), math.nan)
-    for p, g in enumerate(r.ugv_of):
-        sep[p, g] = sep[g, p] = math.nan
-    return sep, when
+def _separations(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Least separations (inf until measured), their times (NaN), whom (-1); the vehicles in index order
+    (sorted by x at the first tick) and their positions."""
+    sep = np.full((n + 1, 3), math.inf)
+    sep[:, 1] = math.nan
+    return sep, np.full((n + 1, 4), -1, np.int64), np.arange(n, dtype=np.int64), np.zeros((n, 3))
 
 
 def _vehicle_rows(v: Vehicle, spec: UavSpec | UgvSpec, vf: np.ndarray, vi: np.ndarray, vp: np.ndarray) -> None:
@@ -311,5 +313,5 @@ def sample_world() -> World:
     i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
     u1 = np.zeros(0, np.uint8)
     return World(f2, i2, f2, f2, f2, i1, f1, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
-                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, f2, f2, *([i1, i2] * 6),
+                 i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, f2, i2, i1, f2, *([i1, i2] * 6),
                  sample_channel())

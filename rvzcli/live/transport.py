@@ -547,8 +547,9 @@ class LiveTransport:
             c = self.lockstep.counters
             rows.append(("lock-step: resends / retried ticks / lost ticks",
                          f"{c.resends} / {c.retried_ticks} / {c.lost_ticks}", ""))
-        for s in self._stats():
-            name = s.name.upper()
+        stats = self._stats()
+        for s in stats:
+            name = s.name.upper() if len(stats) == 2 else f"{s.name.upper()} {s.system_id}"  # a fleet: by id
             competing = self.owners.refused[s.system_id]
             refusals = ", ".join([*(f"{r} {n}" for r in REFUSAL_REASONS if (n := s.refused[r])),
                                   *([f"competing source {competing}"] if competing else [])])
@@ -557,10 +558,11 @@ class LiveTransport:
             if refusals:
                 rows.append((f"  {name} refused", refusals, ""))
         if self.external:
-            for s in self._stats():
+            for s in stats:
                 value = (f"{s.holds} hold(s), first at {s.first_hold_s:.2f} s, {s.held_s:.2f} s in all"
                          if s.holds else "never")
-                rows.append((f"lost link {s.name.upper()}", value, ""))
+                rows.append((f"lost link {s.name.upper() if len(stats) == 2 else f'{s.name.upper()} {s.system_id}'}",
+                             value, ""))
         return rows
 
 def _slug(reason: str) -> str:

@@ -7,6 +7,12 @@ shape's code (SPHERE 0, CYLINDER 1, BOX 2); half_*: half the cylinder's height, 
 cos_yaw, sin_yaw: the box's rotation about z (counter-clockwise from east); vx, vy, vz: the constant
 velocity [m/s]; x0_m, y0_m, z0_m: the centre at t = 0; cbf_*: the constraint the safety filter
 (rvzcli.control.safety_filter) derived from this obstacle for the command it is filtering.
+by_x, sorted_x_m, force_reach_m, indexed: an index of the rows by x, in the rows themselves (so that a
+plug-in's `obstacles` carries it): row k's by_x is the index of the k-th obstacle in x order and
+sorted_x_m its x; force_reach_m (every row) the largest distance beyond a centre at which eq. (12)
+can act past the detection distance q (a sphere's max(r, r^2), a shape's reach); indexed (every row)
+1 when the obstacles stand still (a moving obstacle's x changes: no index). See
+rvzcli.control.avoidance.virtual_force.
 Columns 0-3 are those a plug-in written before shapes existed reads (x, y, z, radius).
 """
 
@@ -25,6 +31,7 @@ ObstacleColumns = layout("ObstacleColumns", [
     "x_m", "y_m", "z_m", "radius_m", "reach_m", "shape", "half_height_m", "half_x_m", "half_y_m", "half_z_m",
     "cos_yaw", "sin_yaw", "vx_m_s", "vy_m_s", "vz_m_s", "x0_m", "y0_m", "z0_m",
     "cbf_ax", "cbf_ay", "cbf_az", "cbf_b",  # the safety filter's constraint A u >= b (its scratch)
+    "by_x", "sorted_x_m", "force_reach_m", "indexed",  # the rows sorted by x (virtual_force's window)
 ])
 OBSTACLE_COLUMNS = end(ObstacleColumns)
 SPHERE, CYLINDER, BOX = 0, 1, 2
@@ -48,7 +55,21 @@ def obstacle_rows(obstacles: Sequence[Obstacle]) -> np.ndarray:
         if o.shape is Shape.BOX:
             row[c.half_x_m:c.half_z_m + 1] = [0.5 * s for s in o.size_m]  # type: ignore[union-attr]
             row[c.cos_yaw], row[c.sin_yaw] = math.cos(o.yaw_rad), math.sin(o.yaw_rad)
+    index_by_x(rows)
     return rows
+
+
+def index_by_x(rows: np.ndarray) -> None:
+    """The rows' index by x (the columns by_x, sorted_x_m, force_reach_m, indexed), in place."""
+    c = ObstacleColumns
+    if len(rows) == 0:
+        return
+    order = np.argsort(rows[:, c.x_m], kind="stable")
+    rows[:, c.by_x], rows[:, c.sorted_x_m] = order, rows[order, c.x_m]
+    spheres = rows[:, c.shape] == SPHERE
+    radius = rows[:, c.radius_m]
+    rows[:, c.force_reach_m] = np.max(np.where(spheres, np.maximum(radius, radius * radius), rows[:, c.reach_m]))
+    rows[:, c.indexed] = 0.0 if moving(rows) else 1.0
 
 
 def moving(rows: np.ndarray) -> bool:
