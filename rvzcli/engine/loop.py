@@ -26,7 +26,9 @@ from rvzcli.engine.world import build_world
 from rvzcli.link.tlog import TlogWriter
 from rvzcli.onboard.state import VehicleInts
 
-TICKS_PER_CALL_S = 5.0  # simulated seconds per compiled call: the tlog and progress are written in between
+TICKS_PER_CALL_S = 5.0  # simulated seconds per call: the tlog and progress are written in between
+COMPILED_CALL_S = 60.0  # the same for one pair when no peer is live (a fleet of N pairs: 1/N of it), as
+# each call from Python costs ~0.1 ms and its buffers stay under ~15 MB (mostly untouched) per pair
 MAX_RATE_HZ = 1000.0  # time_boot_ms has 1 ms resolution: faster ticks could not be told apart
 class EngineError(RvzError):
     pass
@@ -113,7 +115,9 @@ def simulate(
     plugin = None if str(choice) == EXTERNAL else registry.get(str(choice))
     tick_s = exp.substeps_per_tick * exp.sim.step_s
     n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)
-    per_call = max(1, min(n_ticks, round(TICKS_PER_CALL_S / tick_s)))
+    stepped = transport is not None or (plugin is not None and not plugin.compiled)
+    chunk_s = TICKS_PER_CALL_S if stepped else COMPILED_CALL_S / len(exp.pairs)
+    per_call = max(1, min(n_ticks, round(chunk_s / tick_s)))
     run = EngineRun(exp, plugin, tlog, per_call, keep_packets=transport is not None)
     w = run.world
     T.check_termination(w, 0.0)  # the start counts for the least clearances too
@@ -121,7 +125,7 @@ def simulate(
     if transport is not None:
         transport.start(run)
     try:
-        _run_ticks(run, n_ticks, per_call, progress, transport)
+        _run_ticks(run, n_ticks, per_call, progress, transport, stepped)
     except BaseException as error:  # a live run stops between two ticks (signals wait for its safe points)
         if transport is not None:
             abort = getattr(transport, "abort", None)
@@ -138,10 +142,10 @@ def simulate(
 
 
 def _run_ticks(run: EngineRun, n_ticks: int, per_call: int, progress: ProgressCallback | None,
-               transport: Transport | None) -> None:
-    """Every tick to the end of the run, writing the tlog and reporting progress in between."""
+               transport: Transport | None, stepped: bool) -> None:
+    """Every tick to the end of the run, writing the tlog and reporting progress in between;
+    `stepped`: phase by phase from Python (a live peer or a plain-Python controller)."""
     plugin, exp = run.plugin, run.exp
-    stepped = transport is not None or (plugin is not None and not plugin.compiled)
     update = plugin.update if plugin is not None else no_update
     k = 0
     while k < n_ticks:

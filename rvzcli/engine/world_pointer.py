@@ -117,6 +117,27 @@ def _native_size(tuple_type: types.NamedTuple) -> int:
     return int(context.get_abi_sizeof(context.data_model_manager[tuple_type].get_data_type()))
 
 
+def _array_kinds(value: Any) -> Any:
+    """What numba's type of a tuple of arrays depends on: its class, and each array's dtype, rank,
+    layout and flags (recursively)."""
+    if isinstance(value, np.ndarray):
+        f = value.flags
+        return value.dtype, value.ndim, f.c_contiguous, f.f_contiguous, f.writeable, f.aligned
+    return type(value), tuple(_array_kinds(v) for v in value)
+
+
+_TYPES: dict[Any, tuple[WorldPointer, int]] = {}  # typing a world's ~50 arrays costs ~2 ms: once per kind
+
+
+def _pointer_type(arrays: NamedTuple) -> tuple[WorldPointer, int]:
+    """The WorldPointer type of `arrays` and the bytes of its native descriptors."""
+    key = _array_kinds(arrays)
+    if key not in _TYPES:
+        tuple_type = numba.typeof(arrays)
+        _TYPES[key] = WorldPointer(tuple_type), _native_size(tuple_type)
+    return _TYPES[key]
+
+
 class WorldRef:
     """A world's arrays (`arrays`, a namedtuple: Python reads `ref.vf` from it) with their native
     descriptors pinned in `_buffer` for compiled code (numba type `numba_type`)."""
@@ -128,9 +149,8 @@ class WorldRef:
         if numba.config.DISABLE_JIT:  # uncompiled, the rules read the arrays from Python (__getattr__)
             self.address = 0
             return
-        tuple_type = numba.typeof(arrays)
-        self.numba_type = WorldPointer(tuple_type)
-        self._buffer = np.zeros(_native_size(tuple_type), np.uint8)
+        self.numba_type, size = _pointer_type(arrays)
+        self._buffer = np.zeros(size, np.uint8)
         (_pin_cached if importable else _pin_uncached)(self._buffer, arrays)
         self.address = self._buffer.ctypes.data
 

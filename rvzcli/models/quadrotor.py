@@ -36,14 +36,14 @@ def initial_state(position_m: tuple[float, float, float], yaw_rad: float) -> np.
     return state
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def attitude_trig(s: tuple) -> tuple:
     """cos and sin of phi, theta, psi: computed once per evaluation, shared with the autopilot."""
     phi, theta, psi = s[6], s[8], s[10]
     return (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi))
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def derivative(s: tuple, trig: tuple, u1: float, u2: float, u3: float, u4: float, p: np.ndarray) -> tuple:
     """Time derivative of the state, eq. (2)-(3), with the inputs held constant."""
     cphi, sphi, cth, sth, cpsi, spsi = trig

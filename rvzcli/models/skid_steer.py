@@ -26,7 +26,7 @@ def initial_state(position_m: tuple[float, float], heading_rad: float) -> np.nda
     return np.array([position_m[0], position_m[1], heading_rad])
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def derivative(c: float, s: float, v_x: float, w: float, p: np.ndarray) -> tuple:
     """Eq. (8), given c = cos(psi) and s = sin(psi) (the autopilot computes them once for both)."""
     x_icr = p[Params.x_icr_m]

@@ -18,7 +18,7 @@ UAV_LIMITS = ("thrust", "tilt", "body_rate")
 UGV_LIMITS = ("speed", "accel", "yaw_rate")
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def tilt(theta_d: float, phi_d: float, max_tilt: float) -> tuple:
     """(theta_d, phi_d) scaled so that sqrt(theta_d^2 + phi_d^2) <= max_tilt [rad], and whether it was.
     The tilt of the Euler angles (phi, theta), acos(cos phi cos theta), is at most sqrt(phi^2 + theta^2)
@@ -31,7 +31,7 @@ def tilt(theta_d: float, phi_d: float, max_tilt: float) -> tuple:
     return theta_d * k, phi_d * k, True
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def rate_pd(kp: float, kd: float, error: float, rate: float, max_rate: float) -> tuple:
     """An attitude PD's angular acceleration kp e - kd w, written as a rate loop kd (w_d - w) on the
     desired rate w_d = (kp / kd) e [rad/s]; with |w_d| above max_rate it tracks +-max_rate instead."""

@@ -73,7 +73,7 @@ def params_row(mass_kg: float, inertia_kg_m2: tuple[float, float, float], arm_le
     return row
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def limited_inputs(s: tuple, trig: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     """U1..U4 for state `s` and virtual accelerations `accel` = (v_a1, v_a2, v_z), and the limits
     that were active (rvzcli.onboard.limits bits)."""
@@ -109,7 +109,7 @@ def inputs(s: tuple, trig: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     return u1, u2, u3, u4
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def lagged_loop(s: tuple, thrust: float, accel: np.ndarray, p: np.ndarray) -> tuple:
     """Plant plus autopilot as one ODE, with the motors' thrust `thrust` as a 13th state when there is
     a lag: (the 12 derivatives, d thrust / dt, the active limits' flags)."""
@@ -133,7 +133,7 @@ def closed_loop(s: tuple, accel: np.ndarray, p: np.ndarray) -> tuple:
     return lagged_loop(s, p[Params.thrust_n], accel, p)[0]
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def _stage(s: tuple, h: float, k: tuple) -> tuple:
     """s + h k, element-wise (RK4's stage state)."""
     return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4],

@@ -53,7 +53,7 @@ def params_row(x_icr_m: float, x0_m: float, *, max_speed_m_s: float = math.inf, 
     return row
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def body_rates(s: tuple, velocity: np.ndarray, p: np.ndarray) -> tuple:
     """Eq. (9): cos psi, sin psi, the forward speed v_x and the yaw rate w (clipped to the limit) that
     move the tracked point with `velocity`, and whether the clip was active."""
@@ -66,7 +66,7 @@ def body_rates(s: tuple, velocity: np.ndarray, p: np.ndarray) -> tuple:
     return c, sn, v_x, w, False
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def closed_loop(s: tuple, velocity: np.ndarray, p: np.ndarray) -> tuple:
     """Plant plus eq. (9) as one ODE (a continuous-time inner loop, evaluated at every stage)."""
     c, sn, v_x, w, _ = body_rates(s, velocity, p)
