@@ -40,7 +40,7 @@ def _world():  # type: ignore[no-untyped-def]
 
 def test_compiled_code_reads_and_writes_the_python_arrays():
     w = _world()
-    assert isinstance(w.numba_type, WorldPointer)
+    assert isinstance(w._numba_type_, WorldPointer)
     w.vf[0, 4], w.ch.c[Counters.queued] = 2.0, 0
     assert _read_and_write(w) == 2.0 + 1.0
     assert w.ch.c[Counters.queued] == 1
@@ -54,7 +54,7 @@ def test_the_engine_world_is_one_pointer_wide():
     from numba.core.registry import cpu_target
 
     w = _world()
-    model = cpu_target.target_context.data_model_manager[w.numba_type]
+    model = cpu_target.target_context.data_model_manager[w._numba_type_]
     assert isinstance(model.get_argument_type(), ir.PointerType)  # not ~50 arrays' descriptors
     T.begin_tick(w, 0)  # the compiled phases take it
     assert w.gi[GlobalInts.packets] > 0

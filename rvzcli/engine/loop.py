@@ -55,6 +55,16 @@ class EngineRun:
                                                 write_tlog=tlog is not None or keep_packets)
         self.rows: list[np.ndarray] = []
         self._tick_start = 0  # tlog bytes when the current tick began
+        self._views: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+    def controller_views(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per controller role instance: its role and its views of the world (known rows, parameters,
+        memory, command rows), as a plain-Python `update` takes them; made once (they never move)."""
+        if self._views is None:
+            w = self.world
+            self._views = [(int(ci[ControllerInts.role]), w.known[c, :ci[ControllerInts.n_heard]], w.cparams[c],
+                            w.memory[c], w.out[c, :ci[ControllerInts.n_commands]]) for c, ci in enumerate(w.ci)]
+        return self._views
 
     def flush(self) -> None:
         """Write the buffered tlog records and keep the buffered rows."""
@@ -184,11 +194,9 @@ def controllers_turn(run: EngineRun, k: int) -> None:
         T.controllers_tick(w, k, plugin.update)
         return
     t = float(T.tick_time(w, k))
-    for c in range(w.ci.shape[0]):
-        heard, commands = w.ci[c, ControllerInts.n_heard], w.ci[c, ControllerInts.n_commands]
-        count = plugin.update(t, int(w.ci[c, ControllerInts.role]), w.known[c, :heard], w.cparams[c],
-                              w.memory[c], w.obstacles, w.out[c, :commands])
-        T.send_commands(w, c, k, int(count))
+    update = plugin.update
+    for c, (role, known, params, memory, out) in enumerate(run.controller_views()):
+        T.send_commands(w, c, k, int(update(t, role, known, params, memory, w.obstacles, out)))
 
 
 __all__ = ["EXTERNAL", "TIMESERIES_COLUMNS", "ControllerChoice", "EngineRun", "RunResult", "Transport", "simulate"]

@@ -140,7 +140,8 @@ def _pointer_type(arrays: NamedTuple) -> tuple[WorldPointer, int]:
 
 class WorldRef:
     """A world's arrays (`arrays`, a namedtuple: Python reads `ref.vf` from it) with their native
-    descriptors pinned in `_buffer` for compiled code (numba type `numba_type`)."""
+    descriptors pinned in `_buffer` for compiled code (numba type `_numba_type_`, the attribute numba's
+    dispatcher reads before anything else: a call from Python costs ~1 us, not ~6)."""
 
     def __init__(self, arrays: NamedTuple, *, importable: bool = False) -> None:
         """`importable`: the namedtuple's class is importable by every process (its pinning code is
@@ -149,7 +150,7 @@ class WorldRef:
         if numba.config.DISABLE_JIT:  # uncompiled, the rules read the arrays from Python (__getattr__)
             self.address = 0
             return
-        self.numba_type, size = _pointer_type(arrays)
+        self._numba_type_, size = _pointer_type(arrays)
         self._buffer = np.zeros(size, np.uint8)
         (_pin_cached if importable else _pin_uncached)(self._buffer, arrays)
         self.address = self._buffer.ctypes.data
@@ -160,7 +161,7 @@ class WorldRef:
 
 @typeof_impl.register(WorldRef)
 def _typeof_world_ref(value: WorldRef, context: Any) -> WorldPointer:
-    return value.numba_type
+    return value._numba_type_
 
 
 __all__ = ["WorldPointer", "WorldRef"]
