@@ -235,6 +235,7 @@ def test_a_ugv_no_uav_lands_on_keeps_its_place_in_the_formation_from_its_neighbo
     runner = CliRunner()
     result = runner.invoke(app, ["simulate", str(path), "-q", "--out", str(run)])
     assert result.exit_code == 0, result.output
+    assert "UGV 9 (no UAV)" in result.output  # the summary's line for it
     m = {k: float(v) for k, v in read_metrics(run).items() if k.startswith("ugv9_")}
     assert read_metrics(run)["termination"] == "landed"
     tracks = {t.system_id: t for t in extract_series(run / "run.tlog").tracks}
@@ -267,3 +268,18 @@ def test_a_fleet_past_255_system_ids_is_refused_in_one_line(tmp_path):
     assert result.exit_code != 0 and len(lines) == 1 and "Traceback" not in result.output, result.output
     assert lines[0].endswith("would be system id 256; MAVLink has 255 system ids per link"), lines
     assert not (tmp_path / "run").exists()
+
+
+def test_a_fleet_without_obstacles_writes_its_metrics_with_no_obstacle_in_reach(tmp_path):
+    """fleet-crossing.toml has no obstacles: each vehicle's least clearance to any obstacle is inf."""
+    from rvzcli.studies.runs import read_metrics
+
+    short = tmp_path / "crossing.toml"
+    text = (EXPERIMENTS / "fleet-crossing.toml").read_text()
+    short.write_text(text.replace("duration_s = 600.0", "duration_s = 5.0"))
+    assert load_experiment(short).sim.duration_s == 5.0 and not load_experiment(short).obstacles
+    result = CliRunner().invoke(app, ["simulate", str(short), "-q", "--out", str(tmp_path / "run")])
+    assert result.exit_code == 0, result.output
+    metrics = read_metrics(tmp_path / "run")
+    clearances = [float(v) for k, v in metrics.items() if "min_clearance" in k]
+    assert len(clearances) == 2 * 2 and all(c == math.inf for c in clearances)  # a UAV's and a UGV's per pair

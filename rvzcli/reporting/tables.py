@@ -51,6 +51,10 @@ def run_summary(result: RunResult, run_dir: Path | None) -> Table:
                           f"{_num(pair.landing_time_s, 2)} / {_num(pair.effort_ugv_total, 4)}, "
                           f"{_num(pair.effort_uav_total, 4)} / {pair.min_clearance_uav_m[0]:.3f}, "
                           f"{pair.min_clearance_ugv_m[0]:.3f}", "")
+        for ugv in m.ugvs:  # a UGV that no UAV lands on
+            table.add_row(f"UGV {ugv.system_id} (no UAV): effort / distance / to its place",
+                          f"{_num(ugv.effort_total, 4)} / {_num(ugv.distance_m, 3)} / {_num(ugv.final_to_place_m, 3)}",
+                          "")
         table.add_row("MAVLink packets (setpoints obeyed / refused)",
                       f"{result.packets} ({result.setpoints_accepted} / {result.setpoints_rejected})", "")
         table.caption = escape(f"written to {run_dir}") if run_dir is not None else None
