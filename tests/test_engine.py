@@ -178,3 +178,14 @@ def test_an_unknown_controller_or_a_broken_plug_in_is_one_line(tmp_path):
     result = runner.invoke(app, ["simulate", "--controller", str(broken), "--out", str(tmp_path / "b"), "-q"])
     assert result.exit_code == 2 and "RuntimeError: not a controller" in result.output
     assert "Traceback" not in result.output and not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("controller", ["consensus", "joint"])
+def test_a_metrics_only_run_has_the_same_metrics_and_no_rows(controller):
+    """`simulate(..., timeseries=False)` (a sweep's runs) records no rows and changes no metric."""
+    exp = shortened(scenario(2), 30.0)
+    full, metrics_only = simulate(exp, controller), simulate(exp, controller, timeseries=False)
+    assert len(full.timeseries) == 1500 and len(metrics_only.timeseries) == 0  # 30 s at 50 Hz
+    assert [(m.name, m.value) for m in metrics_only.metrics.rows()] == \
+        [(m.name, m.value) for m in full.metrics.rows()]
+    assert metrics_only.packets == full.packets

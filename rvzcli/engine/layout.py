@@ -37,7 +37,7 @@ GlobalInts = layout("GlobalInts", [
     "termination", "who", "obstacle",  # why the run ended, the vehicle and obstacle it concerns
     "other",  # the second vehicle of a collision between two vehicles (obstacle -1), else -1
     "packets", "decode_errors", "unknown_target", "unrepresentable",
-    "tlog_bytes", "tlog_records", "rows",
+    "tlog_bytes", "tlog_records", "rows", "keep_rows",  # keep_rows 0: no timeseries (a metrics-only run)
     "vehicle_component", "controller_component", "controller_mav_type", "vehicle_autopilot",
     "controller_autopilot", "vehicle_base_mode", "state_active", "mavlink_version", "frame", "severity",
     "text_length",

@@ -48,11 +48,12 @@ class EngineRun:
     """One run's world and the tlog it writes; the seam a live transport works through."""
 
     def __init__(self, exp: Experiment, plugin: ControllerPlugin | None, tlog: TlogWriter | None,
-                 ticks_per_call: int, keep_packets: bool = False) -> None:
-        """`keep_packets`: buffer the packets even without a tlog (a live transport forwards them)."""
+                 ticks_per_call: int, keep_packets: bool = False, keep_rows: bool = True) -> None:
+        """`keep_packets`: buffer the packets even without a tlog (a live transport forwards them);
+        `keep_rows` False: no timeseries rows (a metrics-only run)."""
         self.exp, self.plugin, self.tlog = exp, plugin, tlog
         self.world, self.vehicles = build_world(exp, plugin, ticks_per_call=ticks_per_call,
-                                                write_tlog=tlog is not None or keep_packets)
+                                                write_tlog=tlog is not None or keep_packets, keep_rows=keep_rows)
         self.rows: list[np.ndarray] = []
         self._tick_start = 0  # tlog bytes when the current tick began
         self._views: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = None
@@ -113,13 +114,15 @@ class EngineRun:
 
 def simulate(
     exp: Experiment, choice: str, tlog: TlogWriter | None = None, progress: ProgressCallback | None = None,
-    transport: Transport | None = None, *, engine: object = None,
+    transport: Transport | None = None, *, engine: object = None, timeseries: bool = True,
 ) -> RunResult:
     """Run one experiment to landing, collision, divergence or the time limit.
 
     `choice` names a controller plug-in (rvzcli.control.registry: "consensus", "joint", ..., or a
     path to a plug-in file), or "external": no controller in the process (the vehicles obey what a
     `transport` brings in). `engine` is accepted for compatibility and ignored: there is one engine.
+    `timeseries` False: the result has no timeseries rows (a sweep's metrics-only run: the same metrics,
+    without recording and copying some 8,000 rows).
     """
     validate(exp, transport)
     plugin = None if str(choice) == EXTERNAL else registry.get(str(choice))
@@ -128,7 +131,7 @@ def simulate(
     stepped = transport is not None or (plugin is not None and not plugin.compiled)
     chunk_s = TICKS_PER_CALL_S if stepped else COMPILED_CALL_S / len(exp.pairs)
     per_call = max(1, min(n_ticks, round(chunk_s / tick_s)))
-    run = EngineRun(exp, plugin, tlog, per_call, keep_packets=transport is not None)
+    run = EngineRun(exp, plugin, tlog, per_call, keep_packets=transport is not None, keep_rows=timeseries)
     w = run.world
     T.check_termination(w, 0.0)  # the start counts for the least clearances too
     w.gi[GlobalInts.termination] = RUNNING  # (a start inside an obstacle is refused by the schema)

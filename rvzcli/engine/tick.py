@@ -421,7 +421,8 @@ def end_tick(w, k: int) -> int:  # type: ignore[no-untyped-def]
         return finish(w, DIVERGED, -1, -1, t)
     for v in range(w.vi.shape[0]):
         failsafe.update(w.vf[v], w.vi[v], t, w.g[Globals.lost_link_timeout_s], w.g[Globals.lost_link_brake_1_s])
-    record_rows(w, t)
+    if w.gi[GlobalInts.keep_rows] != 0:
+        record_rows(w, t)
     return advance(w, k)
 
 

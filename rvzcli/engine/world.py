@@ -90,7 +90,7 @@ class Vehicle:
 
 
 def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_call: int,
-                write_tlog: bool) -> tuple[WorldRef, list[Vehicle]]:
+                write_tlog: bool, keep_rows: bool = True) -> tuple[WorldRef, list[Vehicle]]:
     """The arrays of `exp` (compiled code reads them through one pointer: rvzcli.engine.world_pointer);
     `plugin` None: no controller in the process (rvz serve)."""
     r = roster(exp)
@@ -126,7 +126,7 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     physical.apply(exp, vp, vi, g_, gi, [*exp.uavs, *ugvs])  # the vehicles' specs in index order
     g_[Globals.largest_radius_m] = max((o.reach_m for o in exp.obstacles), default=0.0)
     gi[GlobalInts.moving_obstacles] = int(moving(obstacles))
-    gi[GlobalInts.write_tlog] = int(write_tlog)
+    gi[GlobalInts.write_tlog], gi[GlobalInts.keep_rows] = int(write_tlog), int(keep_rows)
     n_ctrl = ci.shape[0]
     per_tick = 4 * n + int(np.sum(2 + ci[:, ControllerInts.n_commands] + ci[:, ControllerInts.descents]))  # at most
     record = 8 + msg.MAX_PACKET
@@ -141,7 +141,8 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
         allowed, by_sysid,
         ci, heard, targets, np.full((n_ctrl, slots, len(Known)), math.nan), cparams, memory,
         np.zeros((n_ctrl, slots, len(Command))), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
-        tbuf, np.zeros((ticks_per_call * len(pairs), ROW_COLUMNS)), np.zeros(msg.MAX_PACKET, np.uint8),
+        tbuf, np.zeros(((ticks_per_call if keep_rows else 1) * len(pairs), ROW_COLUMNS)),
+        np.zeros(msg.MAX_PACKET, np.uint8),
         np.zeros(msg.MAX_VALUES), np.zeros(n, np.bool_), np.zeros((n, 4)), *_separations(n, r),
         *(a for m in (msg.HEARTBEAT, msg.LOCAL_POSITION_NED, msg.ATTITUDE, msg.GLOBAL_POSITION_INT,
                       msg.SET_POSITION_TARGET_LOCAL_NED, msg.STATUSTEXT) for a in (m.header, m.table)),

@@ -142,7 +142,7 @@ def _sweep_one(case: tuple[Experiment, ControllerChoice]) -> tuple[float, float]
     """One metrics-only run: its simulated seconds and the CPU seconds it took in this worker."""
     exp, choice = case
     start = time.process_time()
-    simulated = simulate(exp, choice).metrics.end_time_s
+    simulated = simulate(exp, choice, timeseries=False).metrics.end_time_s
     return simulated, time.process_time() - start
 
 

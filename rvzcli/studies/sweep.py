@@ -387,7 +387,7 @@ def execute_task(task: RunTask) -> RunOutcome:
         else:
             from rvzcli.engine.loop import simulate  # numba: loaded by the process that runs
 
-            result = simulate(task.experiment, task.controller)
+            result = simulate(task.experiment, task.controller, timeseries=False)
     except Exception as exc:
         return RunOutcome(task.run, error=f"{type(exc).__name__}: {exc}")
     return RunOutcome(task.run, tuple((m.name, m.value) for m in result.metrics.rows()))
