@@ -71,8 +71,8 @@ class EngineRun:
         """Write the buffered tlog records and keep the buffered rows."""
         gi = self.world.gi
         if self.tlog is not None and gi[GlobalInts.tlog_records]:
-            self.tlog.write_records(self.world.tbuf[:gi[GlobalInts.tlog_bytes]].tobytes(),
-                                    int(gi[GlobalInts.tlog_records]))
+            self.tlog.write_records(memoryview(self.world.tbuf[:gi[GlobalInts.tlog_bytes]]),
+                                    int(gi[GlobalInts.tlog_records]))  # written from the buffer, no copy
         if gi[GlobalInts.rows]:
             self.rows.append(self.world.rows[:gi[GlobalInts.rows]].copy())
         gi[GlobalInts.tlog_bytes] = gi[GlobalInts.tlog_records] = gi[GlobalInts.rows] = 0

@@ -27,7 +27,7 @@ class TlogWriter:
         self._file.write(_STAMP.pack(timestamp_us) + packet)
         self.records += 1
 
-    def write_records(self, records: bytes, count: int) -> None:
+    def write_records(self, records: bytes | memoryview, count: int) -> None:
         """Append `count` records already laid out as above (stamp, packet), as one write."""
         self._file.write(records)
         self.records += count
