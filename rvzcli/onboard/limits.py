@@ -40,7 +40,7 @@ def rate_pd(kp: float, kd: float, error: float, rate: float, max_rate: float) ->
     return kd * (math.copysign(max_rate, error) - rate), True
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def planar_velocity(vx: float, vy: float, prev_x: float, prev_y: float, max_speed: float, max_step: float) -> tuple:
     """A ground vehicle's commanded velocity (paper frame) limited to |v| <= max_speed [m/s] and to a
     change of at most max_step [m/s] (max_accel * step) from the velocity it applied last step.
