@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT, scenario
-from rvzcli.cli import app
+from rvzcli.cli import command_names
 from rvzcli.config.experiment import load_experiment
 from rvzcli.studies.runs import read_metrics
 
@@ -106,8 +106,7 @@ def test_licence_file_matches_pyproject():
 def test_every_script_and_command_the_readme_names_exists():
     for script in set(re.findall(r"scripts/([\w-]+\.py)", README)):
         assert (ROOT / "scripts" / script).is_file(), script
-    commands = {c.name or c.callback.__name__ for c in app.registered_commands} | {
-        g.name for g in app.registered_groups}
+    commands = set(command_names())
     for command in set(re.findall(r"\.venv/bin/rvz (\w+)", README)) | set(re.findall(r"^\$ rvz (\w+)", README, re.M)):
         assert command in commands, command
 

@@ -3,16 +3,19 @@ imports what it runs when it runs. Checked on sys.modules in a fresh interpreter
 
 from __future__ import annotations
 
+import importlib
 import json
 import subprocess
 import sys
 import warnings
 from pathlib import Path
 
+import typer
 from typer.testing import CliRunner
 
-from rvzcli.cli import app
+from rvzcli.cli import COMMANDS, app, build_command
 from rvzcli.cli.common import user_errors
+from rvzcli.core.lazy_jit import typed
 
 HEAVY = ("numba", "matplotlib", "scipy", "pandas", "pymavlink")
 
@@ -51,6 +54,58 @@ def test_help_of_the_app_and_of_simulate_loads_no_heavy_library_and_lists_the_pl
     assert "Rendezvous controller plug-in: consensus, joint" in simulate_help  # registry.names(), no numba
 
 
+def test_rvz_help_imports_no_command_module_and_lists_what_typer_lists(tmp_path: Path) -> None:
+    """`rvz --help` lists the commands from COMMANDS alone (no command's module imported, no option
+    built), and prints what typer prints for an app with every command registered."""
+    code = ("import sys\nfrom typer.testing import CliRunner\nfrom rvzcli.cli import app\n"
+            "result = CliRunner().invoke(app, ['--help'], env={'COLUMNS': '200'})\n"
+            "assert result.exit_code == 0, result.output\n"
+            "from rvzcli.cli import COMMANDS\n"
+            "modules = {f'rvzcli.cli.{m}' for m, _ in COMMANDS.values()} | {'rvzcli.cli.common'}\n"
+            "print(sorted(modules & set(sys.modules)))\n"
+            "print('pydantic' in sys.modules, 'markdown_it' in sys.modules)")
+    assert heavy_modules_after(code, tmp_path)["output"][-2:] == ["[]", "False True"]
+    eager = typer.Typer(name="rvz", help=app.info.help, no_args_is_help=True, pretty_exceptions_enable=False,
+                        add_completion=False)
+    for module in dict.fromkeys(module for module, _ in COMMANDS.values()):
+        importlib.import_module(f"rvzcli.cli.{module}").register(eager)
+    registered = [c.name for c in eager.registered_commands] + [g.name for g in eager.registered_groups]
+    assert registered == list(COMMANDS)  # every command, in typer's order (commands, then groups)
+    for width in ("80", "200"):
+        lazy_help = runner.invoke(app, ["--help"], env={"COLUMNS": width})
+        eager_help = runner.invoke(eager, ["--help"], env={"COLUMNS": width})
+        assert lazy_help.exit_code == eager_help.exit_code == 0
+        assert lazy_help.output == eager_help.output
+    for name, (_, line) in COMMANDS.items():
+        command = build_command(name)
+        assert (command.short_help or command.help or "").split("\n\n")[0] == line, name
+
+
+def test_a_usage_error_is_one_line_before_and_after_a_command_ran() -> None:
+    for args in (["simulat"], ["simulate", "--speed", "abc"], ["keys", "--format", "nosuch"]):
+        result = runner.invoke(app, args, env={"COLUMNS": "200"})
+        assert result.exit_code == 2, args
+        lines = result.output.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), (args, result.output)
+    assert "Did you mean 'simulate'?" in runner.invoke(app, ["simulat"]).output
+
+
+def test_an_entry_point_typed_on_first_use_takes_its_signature_alone() -> None:
+    """rvzcli.core.lazy_jit: as njit(signature) would at decoration, when first wanted."""
+    from numba import njit
+    from numba import types as nt
+
+    @njit
+    def half(x):  # type: ignore[no-untyped-def]
+        return x / 2
+
+    assert half.signatures == []
+    same = typed(half, nt.float64(nt.float64))
+    assert same is half and typed(half, nt.float64(nt.float64)) is half
+    assert half(3) == 1.5  # an int converts to the one signature's float64
+    assert half.signatures == [(nt.float64,)]
+
+
 def test_rvz_help_lists_every_command() -> None:
     result = runner.invoke(app, ["--help"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
@@ -85,17 +140,18 @@ def test_the_program_keeps_its_exit_codes_and_one_line_errors(tmp_path: Path) ->
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
-def test_a_run_loads_the_compiled_engine_without_scipy_linalg(tmp_path: Path) -> None:
-    """numba's BLAS probe would import all of scipy.linalg (rvzcli.core.numba_start keeps it out); a
-    plug-in that does use np.dot still compiles, its dot product the same as numpy's."""
+def test_a_run_loads_the_compiled_engine_without_scipy_linalg_or_cffi(tmp_path: Path) -> None:
+    """numba's BLAS probe would import all of scipy.linalg, its cffi support cffi's C parser
+    (rvzcli.core.numba_start keeps both out); a plug-in that does use np.dot still compiles, its dot
+    product the same as numpy's."""
     code = ("import dataclasses, sys\nimport numpy as np\nfrom numba import njit\n"
             "from rvzcli.config.experiment import load_experiment\nfrom rvzcli.config.scenarios import scenario_path\n"
             "from rvzcli.engine.loop import simulate\n"
             "exp = load_experiment(scenario_path(1))\n"
             "exp = dataclasses.replace(exp, sim=dataclasses.replace(exp.sim, duration_s=0.1))\n"
             "assert simulate(exp, 'consensus').packets > 0\n"
-            "print('scipy.linalg' in sys.modules)\n"
+            "print('scipy.linalg' in sys.modules, 'cffi' in sys.modules, 'pycparser' in sys.modules)\n"
             "a = np.arange(3.0)\n"
             "print(njit(lambda x: np.dot(x, x))(a) == np.dot(a, a))\n")
     report = heavy_modules_after(code, tmp_path)
-    assert report["output"][-2:] == ["False", "True"]
+    assert report["output"][-2:] == ["False False False", "True"]

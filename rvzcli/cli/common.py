@@ -6,16 +6,17 @@ import signal
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import click
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-from typer import rich_utils as typer_rich_utils
 
 from rvzcli.core.errors import RvzError
+
+if TYPE_CHECKING:
+    from rich.progress import Progress
+    from typer._click import ClickException
 
 console = Console(highlight=False, emoji=False)  # ":smile:" in a path is printed as written
 err_console = Console(stderr=True, highlight=False, emoji=False)
@@ -39,16 +40,14 @@ def _one_line_warning(message: Warning | str, category: type[Warning], *_args: o
     err_console.print(f"[yellow]warning:[/] {escape(str(message))}", soft_wrap=True)
 
 
-def one_line_usage_error(error: click.ClickException) -> None:
+def one_line_usage_error(error: ClickException) -> None:
     """A usage error found by typer/click (a value that is not a number, a missing argument, an
-    unknown option) as one line, like rvz's own errors, instead of a framed panel."""
+    unknown option) as one line, like rvz's own errors, instead of a framed panel (typer calls it:
+    rvzcli.cli installs it as `typer.rich_utils.rich_format_error` when the first error happens)."""
     ctx = getattr(error, "ctx", None)
     hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
     message = " ".join(error.format_message().split())
     err_console.print(f"[bold red]error:[/] {escape(message)}{escape(hint)}", soft_wrap=True)
-
-
-typer_rich_utils.rich_format_error = one_line_usage_error  # typer calls it for every click usage error
 
 
 @contextmanager
@@ -75,6 +74,8 @@ def warn_line(message: str) -> None:
 
 
 def progress_bar(quiet: bool) -> Progress:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
     return Progress(
         TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[sim_time]}"),
         TimeElapsedColumn(), console=err_console, transient=True, disable=quiet,

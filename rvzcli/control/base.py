@@ -24,6 +24,7 @@ is called by the engine tick by tick with the same arrays.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -214,8 +215,13 @@ def add_vehicle_force(own: np.ndarray, known: np.ndarray, first: int, count: int
         out[Command.avoidance_z] += fz
 
 
-@compiled_update
-def no_update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memory: np.ndarray,
-              obstacles: np.ndarray, out: np.ndarray) -> int:
-    """The update of a run with no controller in the process (never called: it has no roles)."""
+def _no_update(time_s: float, role: int, known: np.ndarray, params: np.ndarray, memory: np.ndarray,
+               obstacles: np.ndarray, out: np.ndarray) -> int:
     return 0
+
+
+@functools.cache
+def no_update() -> Callable[..., int]:
+    """The update of a run with no controller in the process (never called: it has no roles),
+    compiled when first wanted (not when this module is imported: a run with a plug-in never needs it)."""
+    return compiled_update(_no_update)

@@ -18,6 +18,7 @@ from rvzcli.control import registry
 from rvzcli.control.base import ControllerPlugin, no_update
 from rvzcli.control.choice import EXTERNAL, ControllerChoice
 from rvzcli.core.errors import RvzError
+from rvzcli.core.lazy_jit import typed
 from rvzcli.engine import tick as T
 from rvzcli.engine.interfaces import ProgressCallback, Transport
 from rvzcli.engine.layout import RUNNING, ControllerInts, GlobalInts, Globals
@@ -142,7 +143,7 @@ def _run_ticks(run: EngineRun, n_ticks: int, per_call: int, progress: ProgressCa
     """Every tick to the end of the run, writing the tlog and reporting progress in between."""
     plugin, exp = run.plugin, run.exp
     stepped = transport is not None or (plugin is not None and not plugin.compiled)
-    update = plugin.update if plugin is not None else no_update
+    update = plugin.update if plugin is not None else no_update()
     k = 0
     while k < n_ticks:
         k = _step_ticks(run, k, min(n_ticks, k + per_call), transport) if stepped else \
@@ -177,7 +178,7 @@ def controllers_turn(run: EngineRun, k: int) -> None:
     w, plugin = run.world, run.plugin
     assert plugin is not None
     if plugin.compiled:
-        T.controllers_tick(w, k, plugin.update)
+        typed(T.controllers_tick, T.CONTROLLERS_TICK_SIGNATURE)(w, k, plugin.update)
         return
     t = float(T.tick_time(w, k))
     for c in range(w.ci.shape[0]):

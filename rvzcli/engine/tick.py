@@ -739,7 +739,10 @@ def check_landing(w, t: float) -> int:  # type: ignore[no-untyped-def]
 WORLD_TYPE = numba.typeof(sample_world())
 
 
-@njit(nt.void(WORLD_TYPE, nt.int64, UPDATE_TYPE), cache=True, _nrt=False)
+CONTROLLERS_TICK_SIGNATURE = nt.void(WORLD_TYPE, nt.int64, UPDATE_TYPE)
+
+
+@njit(cache=True, _nrt=False)  # from Python: typed(controllers_tick, CONTROLLERS_TICK_SIGNATURE) (core.lazy_jit)
 def controllers_tick(w, k: int, update) -> None:  # type: ignore[no-untyped-def]
     """Every controller's update and turn in tick k, in order (a compiled plug-in's `update`)."""
     t = tick_time(w, k)
