@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import subprocess
 import sys
 import warnings
@@ -79,6 +80,17 @@ def test_rvz_help_imports_no_command_module_and_lists_what_typer_lists(tmp_path:
     for name, (_, line) in COMMANDS.items():
         command = build_command(name)
         assert (command.short_help or command.help or "").split("\n\n")[0] == line, name
+
+
+def test_the_rvz_help_process_imports_no_heavy_library_no_pydantic_and_no_command(tmp_path: Path) -> None:
+    """The whole `python -m rvzcli --help` process (main(), its quick exit included), by -X importtime."""
+    done = subprocess.run([sys.executable, "-X", "importtime", "-m", "rvzcli", "--help"], capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path, env={**os.environ, "COLUMNS": "100"})
+    assert done.returncode == 0 and " simulate " in done.stdout
+    imported = {line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if line.startswith("import time:")}
+    assert "rvzcli.cli" in imported and "typer" in imported
+    for module in (*HEAVY, "numpy", "pydantic", *(f"rvzcli.cli.{m}" for m, _ in COMMANDS.values())):
+        assert module not in imported, module
 
 
 def test_a_usage_error_is_one_line_before_and_after_a_command_ran() -> None:

@@ -184,15 +184,42 @@ objects are still collected, every 50,000 allocations."""
 
 
 def main() -> None:
-    """The `rvz` program (and `python -m rvzcli`): the app, then a quick exit. Before the interpreter
-    shuts down, every object still alive is frozen out of the cyclic garbage collector
-    (`gc.freeze`), so the shutdown does not walk numba's hundreds of thousands of objects once more
-    (0.15-0.3 s of a short `rvz simulate`); every file rvz writes is closed by then."""
+    """The `rvz` program (and `python -m rvzcli`): the app, then a quick exit.
+
+    The interpreter's own shutdown would take apart numba's and LLVM's hundreds of thousands of
+    objects one by one (0.05-0.3 s of a short `rvz simulate`) only to exit. Once the command has
+    finished (every file rvz writes is closed by then), the exit handlers run (`atexit`: logging,
+    executors, temporary folders), stdout and stderr are flushed and the process exits with the
+    command's code. While another non-daemon thread is still running, or when the command raised
+    anything but SystemExit, the interpreter exits as usual."""
     gc.set_threshold(*START_UP_GC_THRESHOLD)
     try:
         app()
-    finally:
-        gc.freeze()
+    except SystemExit as done:
+        gc.freeze()  # (the exit handlers below need not walk the objects either)
+        _exit_now(done)
+        raise
+
+
+def _exit_now(done: SystemExit) -> None:
+    import atexit
+    import os
+    import sys
+    import threading
+
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        return
+    code = done.code
+    if code is not None and not isinstance(code, int):  # what sys.exit("message") does
+        print(code, file=sys.stderr)
+        code = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: what the interpreter would ignore too
+            pass
+    os._exit(code or 0)
 
 
 def command_names() -> tuple[str, ...]:
