@@ -27,7 +27,9 @@ from rvzcli.engine.world import build_world
 from rvzcli.link.tlog import TlogWriter
 from rvzcli.onboard.state import VehicleInts
 
-TICKS_PER_CALL_S = 5.0  # simulated seconds per compiled call: the tlog and progress are written in between
+TICKS_PER_CALL_S = 5.0  # simulated seconds per call: the tlog and progress are written in between
+COMPILED_CALL_S = 60.0  # the same for one pair when no peer is live (a fleet of N pairs: 1/N of it), as
+# each call from Python costs ~0.1 ms and its buffers stay under ~15 MB (mostly untouched) per pair
 MAX_RATE_HZ = 1000.0  # time_boot_ms has 1 ms resolution: faster ticks could not be told apart
 class EngineError(RvzError):
     pass
@@ -54,6 +56,16 @@ class EngineRun:
                                                 write_tlog=tlog is not None or keep_packets)
         self.rows: list[np.ndarray] = []
         self._tick_start = 0  # tlog bytes when the current tick began
+        self._views: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+    def controller_views(self) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per controller role instance: its role and its views of the world (known rows, parameters,
+        memory, command rows), as a plain-Python `update` takes them; made once (they never move)."""
+        if self._views is None:
+            w = self.world
+            self._views = [(int(ci[ControllerInts.role]), w.known[c, :ci[ControllerInts.n_heard]], w.cparams[c],
+                            w.memory[c], w.out[c, :ci[ControllerInts.n_commands]]) for c, ci in enumerate(w.ci)]
+        return self._views
 
     def flush(self) -> None:
         """Write the buffered tlog records and keep the buffered rows."""
@@ -114,7 +126,9 @@ def simulate(
     plugin = None if str(choice) == EXTERNAL else registry.get(str(choice))
     tick_s = exp.substeps_per_tick * exp.sim.step_s
     n_ticks = math.ceil(exp.sim.duration_s / tick_s - 1e-9)
-    per_call = max(1, min(n_ticks, round(TICKS_PER_CALL_S / tick_s)))
+    stepped = transport is not None or (plugin is not None and not plugin.compiled)
+    chunk_s = TICKS_PER_CALL_S if stepped else COMPILED_CALL_S / len(exp.pairs)
+    per_call = max(1, min(n_ticks, round(chunk_s / tick_s)))
     run = EngineRun(exp, plugin, tlog, per_call, keep_packets=transport is not None)
     w = run.world
     T.check_termination(w, 0.0)  # the start counts for the least clearances too
@@ -122,7 +136,7 @@ def simulate(
     if transport is not None:
         transport.start(run)
     try:
-        _run_ticks(run, n_ticks, per_call, progress, transport)
+        _run_ticks(run, n_ticks, per_call, progress, transport, stepped)
     except BaseException as error:  # a live run stops between two ticks (signals wait for its safe points)
         if transport is not None:
             abort = getattr(transport, "abort", None)
@@ -139,10 +153,10 @@ def simulate(
 
 
 def _run_ticks(run: EngineRun, n_ticks: int, per_call: int, progress: ProgressCallback | None,
-               transport: Transport | None) -> None:
-    """Every tick to the end of the run, writing the tlog and reporting progress in between."""
+               transport: Transport | None, stepped: bool) -> None:
+    """Every tick to the end of the run, writing the tlog and reporting progress in between;
+    `stepped`: phase by phase from Python (a live peer or a plain-Python controller)."""
     plugin, exp = run.plugin, run.exp
-    stepped = transport is not None or (plugin is not None and not plugin.compiled)
     update = plugin.update if plugin is not None else no_update()
     k = 0
     while k < n_ticks:
@@ -181,11 +195,9 @@ def controllers_turn(run: EngineRun, k: int) -> None:
         typed(T.controllers_tick, T.CONTROLLERS_TICK_SIGNATURE)(w, k, plugin.update)
         return
     t = float(T.tick_time(w, k))
-    for c in range(w.ci.shape[0]):
-        heard, commands = w.ci[c, ControllerInts.n_heard], w.ci[c, ControllerInts.n_commands]
-        count = plugin.update(t, int(w.ci[c, ControllerInts.role]), w.known[c, :heard], w.cparams[c],
-                              w.memory[c], w.obstacles, w.out[c, :commands])
-        T.send_commands(w, c, k, int(count))
+    update = plugin.update
+    for c, (role, known, params, memory, out) in enumerate(run.controller_views()):
+        T.send_commands(w, c, k, int(update(t, role, known, params, memory, w.obstacles, out)))
 
 
 __all__ = ["EXTERNAL", "TIMESERIES_COLUMNS", "ControllerChoice", "EngineRun", "RunResult", "Transport", "simulate"]
