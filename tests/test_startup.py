@@ -64,8 +64,10 @@ def test_rvz_help_imports_no_command_module_and_lists_what_typer_lists(tmp_path:
             "from rvzcli.cli import COMMANDS\n"
             "modules = {f'rvzcli.cli.{m}' for m, _ in COMMANDS.values()} | {'rvzcli.cli.common'}\n"
             "print(sorted(modules & set(sys.modules)))\n"
-            "print('pydantic' in sys.modules, 'markdown_it' in sys.modules)")
-    assert heavy_modules_after(code, tmp_path)["output"][-2:] == ["[]", "False True"]
+            "print('pydantic' in sys.modules, 'markdown_it' in sys.modules, 'rich.markdown' in sys.modules)\n"
+            "import rich.markdown, typer.rich_utils\n"  # rich's own module now; typer's Markdown makes rich's
+            "print(type(typer.rich_utils.Markdown('*x*')) is rich.markdown.Markdown, 'markdown_it' in sys.modules)")
+    assert heavy_modules_after(code, tmp_path)["output"][-3:] == ["[]", "False False False", "True True"]
     eager = typer.Typer(name="rvz", help=app.info.help, no_args_is_help=True, pretty_exceptions_enable=False,
                         add_completion=False)
     for module in dict.fromkeys(module for module, _ in COMMANDS.values()):
@@ -83,13 +85,15 @@ def test_rvz_help_imports_no_command_module_and_lists_what_typer_lists(tmp_path:
 
 
 def test_the_rvz_help_process_imports_no_heavy_library_no_pydantic_and_no_command(tmp_path: Path) -> None:
-    """The whole `python -m rvzcli --help` process (main(), its quick exit included), by -X importtime."""
+    """The whole `python -m rvzcli --help` process (main(), its quick exit included), by -X importtime:
+    typer's help formatting without rich.markdown (rvzcli.cli.import_typer_help_formatting)."""
     done = subprocess.run([sys.executable, "-X", "importtime", "-m", "rvzcli", "--help"], capture_output=True,
                           text=True, timeout=120, cwd=tmp_path, env={**os.environ, "COLUMNS": "100"})
     assert done.returncode == 0 and " simulate " in done.stdout
     imported = {line.rsplit("|", 1)[-1].strip() for line in done.stderr.splitlines() if line.startswith("import time:")}
     assert "rvzcli.cli" in imported and "typer" in imported
-    for module in (*HEAVY, "numpy", "pydantic", *(f"rvzcli.cli.{m}" for m, _ in COMMANDS.values())):
+    for module in (*HEAVY, "numpy", "pydantic", "rich.markdown", "markdown_it",
+                   *(f"rvzcli.cli.{m}" for m, _ in COMMANDS.values())):
         assert module not in imported, module
 
 

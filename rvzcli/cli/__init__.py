@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import gc
 import importlib
+import sys
+import types
 from collections.abc import Iterator, Mapping
 from typing import Any
 
@@ -130,6 +132,7 @@ class LazyGroup(TyperGroup):
         return self.commands[cmd_name]
 
     def format_help(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        import_typer_help_formatting()
         self._listing = True
         try:
             super().format_help(ctx, formatter)
@@ -153,11 +156,40 @@ class LazyGroup(TyperGroup):
 
 def _install_one_line_usage_errors() -> None:
     """Make typer show a usage error as one line (it calls `rich_utils.rich_format_error` for each)."""
+    import_typer_help_formatting()
     from typer import rich_utils
 
     from rvzcli.cli.common import one_line_usage_error
 
     rich_utils.rich_format_error = one_line_usage_error
+
+
+class _Markdown:
+    """What typer.rich_utils calls `Markdown` when rvz imported it: rich's Markdown, imported when one
+    is made (never, in rich markup mode)."""
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Any:
+        from rich.markdown import Markdown
+
+        return Markdown(*args, **kwargs)
+
+
+def import_typer_help_formatting() -> None:
+    """Import typer's help formatting (typer.rich_utils) without rich.markdown and markdown_it
+    (40-55 ms), which it imports at its top for the "markdown" markup mode only; rvz's app uses
+    "rich". While it imports, `rich.markdown` is a stand-in module whose `Markdown` imports the real
+    one when called; the stand-in is removed at once, so any later `import rich.markdown` is rich's
+    own. When typer.rich_utils or rich.markdown is already imported, nothing changes."""
+    if "typer.rich_utils" in sys.modules or "rich.markdown" in sys.modules or app.rich_markup_mode == "markdown":
+        return
+    stand_in = types.ModuleType("rich.markdown", "rvz's stand-in while typer.rich_utils is imported")
+    stand_in.Markdown = _Markdown  # type: ignore[attr-defined]
+    sys.modules["rich.markdown"] = stand_in
+    try:
+        import typer.rich_utils  # noqa: F401
+    finally:
+        if sys.modules.get("rich.markdown") is stand_in:
+            del sys.modules["rich.markdown"]
 
 
 app = typer.Typer(
