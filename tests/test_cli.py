@@ -33,6 +33,14 @@ def test_help_explains_every_option(command):
         assert option in text
 
 
+@pytest.mark.parametrize("command", [[], ["tune"]])
+def test_a_group_without_arguments_prints_its_help_and_no_error_line(command):
+    result = invoke(*command)
+    assert result.exit_code == 2  # click's code for "no arguments: here is the help"
+    assert "Usage:" in result.output and "Commands" in result.output
+    assert "error:" not in result.output
+
+
 def test_simulate_writes_a_complete_run_directory(tmp_path: Path, short_experiment_file: Path):
     out = tmp_path / "run"
     result = invoke("simulate", str(short_experiment_file), "--controller", "joint", "--out", str(out), "-q")

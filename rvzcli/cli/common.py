@@ -47,6 +47,8 @@ def one_line_usage_error(error: ClickException) -> None:
     ctx = getattr(error, "ctx", None)
     hint = f" (see {ctx.command_path} --help)" if ctx is not None else ""
     message = " ".join(error.format_message().split())
+    if not message:  # `rvz` (or a group) without arguments: click printed the help, there is no error to name
+        return
     err_console.print(f"[bold red]error:[/] {escape(message)}{escape(hint)}", soft_wrap=True)
 
 
