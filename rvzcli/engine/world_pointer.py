@@ -27,7 +27,6 @@ from numba.core.extending import (
     intrinsic,
     lower_getattr_generic,
     register_model,
-    typeof_impl,
     unbox,
 )
 from numba.core.imputils import impl_ret_borrowed
@@ -157,11 +156,6 @@ class WorldRef:
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.arrays, name)
-
-
-@typeof_impl.register(WorldRef)
-def _typeof_world_ref(value: WorldRef, context: Any) -> WorldPointer:
-    return value._numba_type_
 
 
 __all__ = ["WorldPointer", "WorldRef"]
