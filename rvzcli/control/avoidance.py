@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from rvzcli.core.shapes import surface
-from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, obstacle_rows
+from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, first_at_or_after, obstacle_rows
 
 __all__ = ["ObstacleColumns", "clearance", "obstacle_force", "obstacle_rows", "virtual_force"]
 
@@ -71,19 +71,6 @@ def virtual_force(x: float, y: float, z: float, obstacles: np.ndarray, fcr: floa
             fz += gz
         k += 1
     return fx, fy, fz
-
-
-@njit(cache=True, _nrt=False)
-def first_at_or_after(obstacles: np.ndarray, x: float) -> int:
-    """The first position k of the index by x whose obstacle's x is >= x (bisection)."""
-    lo, hi = 0, obstacles.shape[0]
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if obstacles[mid, ObstacleColumns.sorted_x_m] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
 
 
 @njit(cache=True, _nrt=False)

@@ -137,6 +137,14 @@ else:  # uncompiled: CPython's own norm is the reference the compiled port mirro
 
 
 @njit(cache=True, _nrt=False)
+def norm3_lower(x: float, y: float, z: float) -> float:
+    """A lower bound of norm3(x, y, z) at a fraction of its cost: the plain square root is within 3 ulp
+    of the exact norm, so 1e-13 less is never above it. For ruling out, before the exact distance,
+    cases where that distance cannot matter."""
+    return math.sqrt(x * x + y * y + z * z) * (1.0 - 1e-13)
+
+
+@njit(cache=True, _nrt=False)
 def hypot2(x: float, y: float) -> float:
     """math.hypot(x, y) as CPython computes it (a zero third term adds nothing)."""
     return norm3(x, y, 0.0)

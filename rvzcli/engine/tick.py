@@ -26,9 +26,9 @@ from numba import types as nt
 from rvzcli.control.base import UPDATE_TYPE, Command, Known
 from rvzcli.control.descent import Memory
 from rvzcli.core.frames_compiled import enu_to_geodetic_deg, heading_enu_to_ned
-from rvzcli.core.numerics import hypot2, norm3, round_half_even
+from rvzcli.core.numerics import hypot2, norm3, norm3_lower, round_half_even
 from rvzcli.core.shapes import surface
-from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, place
+from rvzcli.core.shapes.row import SPHERE, ObstacleColumns, first_at_or_after, place
 from rvzcli.engine import channel, deadlock
 from rvzcli.engine.channel import Counters
 from rvzcli.engine.layout import (
@@ -510,8 +510,8 @@ def measure_pair(w, i: int, j: int, touch: float) -> bool:  # type: ignore[no-un
         return False
     sep, who, pos = w.sep, w.sep_who, w.vpos
     dx, dy, dz = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2]
-    if math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) > max(sep[i, 0], sep[j, 0], touch):
-        return False  # (a plain root is within 3 ulp of the exact norm, computed only when it matters)
+    if norm3_lower(dx, dy, dz) > max(sep[i, 0], sep[j, 0], touch):
+        return False  # (the exact norm only when it can matter)
     d = norm3(dx, dy, dz)
     for v, other in ((i, j), (j, i)):
         if d < sep[v, 2] or (d == sep[v, 2] and other < who[v, 2]):
@@ -720,7 +720,7 @@ def check_termination(w, t: float) -> int:  # type: ignore[no-untyped-def]
         if abs(x) > bound or abs(y) > bound or abs(z) > bound:
             return finish(w, DIVERGED, v, -1, t)
     hit = check_clearance(vf, vi, w.minc, w.obstacles) if w.minc.shape[1] == w.obstacles.shape[0] else \
-        check_any_clearance(vf, vi, w.minc, w.obstacles, w.order, w.xs, w.g[Globals.largest_radius_m],
+        check_any_clearance(vf, vi, w.minc, w.obstacles, w.g[Globals.largest_radius_m],
                             w.gi[GlobalInts.moving_obstacles] != 0)
     if hit >= 0:
         n = vi.shape[0]
@@ -745,14 +745,14 @@ def check_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.nd
         for i in range(obs.shape[0]):
             ox, oy, oz, r = obs[i, 0], obs[i, 1], obs[i, 2], obs[i, ObstacleColumns.reach_m]
             dx = x - ox
-            # |dx| - reach and then a plain square root (within 3 ulp of the exact norm) rule out the common
-            # cases, no new least clearance and no collision, without the exact distance's cost (a fleet has
-            # many vehicles far from most obstacles: the first test is one subtraction)
+            # |dx| - reach and then norm3_lower - reach rule out the common cases, no new least clearance
+            # and no collision, without the exact distance's cost (a fleet has many vehicles far from
+            # most obstacles: the first test is one subtraction)
             lower = abs(dx) - r
             if lower >= minc[v, i] and lower >= 0.0:
                 continue
             dy, dz = y - oy, z - oz
-            lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - r
+            lower = norm3_lower(dx, dy, dz) - r
             if lower >= minc[v, i] and lower >= 0.0:
                 continue
             c = obstacle_distance(obs[i], x, y, z)
@@ -773,11 +773,12 @@ def obstacle_distance(row: np.ndarray, x: float, y: float, z: float) -> float:
 
 
 @njit(cache=True, _nrt=False)
-def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray, order: np.ndarray,
-                        xs: np.ndarray, reach: float, moving: bool) -> int:
+def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: np.ndarray, reach: float,
+                        moving: bool) -> int:
     """Several pairs: each vehicle's least clearance to any obstacle (minc[v, 0]), and the first
     collision as check_clearance names it. Only obstacles whose x lies within the vehicle's least
-    clearance so far plus `reach` (the largest reach) can come closer: found by bisection in x (order / xs),
+    clearance so far plus `reach` (the largest reach) can come closer: found by bisection on the rows'
+    index by x (ObstacleColumns.by_x, sorted_x_m),
     so the cost per step grows with the vehicles, not with vehicles x obstacles (moving obstacles: all);
     of those, a lower bound (the plain root less the obstacle's reach) rules out most without the
     exact distance."""
@@ -787,12 +788,13 @@ def check_any_clearance(vf: np.ndarray, vi: np.ndarray, minc: np.ndarray, obs: n
         x, y, z = position(vf, vi, v)
         best = minc[v, 0]
         bounded = math.isfinite(best) and not moving
-        lo = np.searchsorted(xs, x - (best + reach), side="left") if bounded else 0
-        hi = np.searchsorted(xs, x + (best + reach), side="right") if bounded else xs.shape[0]
-        for j in range(lo, hi):
-            i = order[j]
+        k = first_at_or_after(obs, x - (best + reach)) if bounded else 0
+        last_x = x + (best + reach) if bounded else math.inf
+        while k < obs.shape[0] and obs[k, ObstacleColumns.sorted_x_m] <= last_x:
+            i = int(obs[k, ObstacleColumns.by_x])
+            k += 1
             dx, dy, dz = x - obs[i, 0], y - obs[i, 1], z - obs[i, 2]
-            lower = math.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-13) - obs[i, ObstacleColumns.reach_m]
+            lower = norm3_lower(dx, dy, dz) - obs[i, ObstacleColumns.reach_m]
             if lower >= minc[v, 0] and lower >= 0.0:
                 continue  # no new least, no collision (as in check_clearance), without the exact distance
             c = obstacle_distance(obs[i], x, y, z)

@@ -55,7 +55,7 @@ METHOD_CODE = {AvoidanceMethod.VIRTUAL_FORCE: safety_filter.VIRTUAL_FORCE, Avoid
 PARAM_COLUMNS = max(uav_autopilot.PARAMS_SIZE, ugv_autopilot.PARAMS_SIZE)
 
 World = namedtuple("World", [
-    "vf", "vi", "vp", "minc", "obstacles", "order", "xs", "allowed", "by_sysid",
+    "vf", "vi", "vp", "minc", "obstacles", "allowed", "by_sysid",
     "ci", "heard", "targets", "known", "cparams", "memory", "out",
     "listen_start", "listen_ctrl", "listen_slot",
     "pi", "pf", "g", "gi", "plane", "text",
@@ -65,7 +65,8 @@ World = namedtuple("World", [
 ])
 """The engine's arrays (layouts in rvzcli.engine.layout). Per vehicle: vf / vi / vp (state and
 bookkeeping, parameters), minc (least clearance per obstacle with one pair; with several, to any
-obstacle: order / xs, the obstacles' indices and x sorted by x, find the near ones); per controller role instance: ci,
+obstacle: the obstacle rows' own index by x finds the near ones); obstacles (rvzcli.core.shapes.row);
+per controller role instance: ci,
 heard / targets (vehicle indices of its `known` / `out` rows), known, cparams, memory, out; who hears
 whose LOCAL_POSITION_NED (listen_*: per vehicle, its listeners' controller and row); per pair: pi, pf;
 globals g, gi; tbuf (tlog records of the current stretch), rows (timeseries rows of it); scratch
@@ -135,12 +136,10 @@ def build_world(exp: Experiment, plugin: ControllerPlugin | None, *, ticks_per_c
     in_flight = capacity(exp, per_tick) if exp.link.impaired else 0  # a tick may also deliver these
     tbuf = np.zeros(max(1, (ticks_per_call * per_tick + in_flight) * record if write_tlog else 1), np.uint8)
     streams = np.array([DOWNLINK] * n + [UPLINK] * n_ctrl, np.int64)  # a stream per sender
-    order = np.argsort(obstacles[:, 0], kind="stable").astype(np.int64) if len(exp.obstacles) else np.zeros(0, np.int64)
     columns = max(1, len(exp.obstacles)) if len(pairs) == 1 else 1  # several pairs: to any obstacle
     slots = max(1, heard.shape[1], targets.shape[1])
     world = World(
-        vf, vi, vp, np.full((n, columns), math.inf), obstacles, order, np.ascontiguousarray(obstacles[order, 0]),
-        allowed, by_sysid,
+        vf, vi, vp, np.full((n, columns), math.inf), obstacles, allowed, by_sysid,
         ci, heard, targets, np.full((n_ctrl, slots, len(Known)), math.nan), cparams, memory,
         np.zeros((n_ctrl, slots, len(Command))), listen_start, listen_ctrl, listen_slot, pi, pf, g_, gi, plane, text,
         tbuf, np.zeros(((ticks_per_call if keep_rows else 1) * len(pairs), ROW_COLUMNS)),
@@ -313,6 +312,6 @@ def sample_world() -> World:
     f1, f2, f3 = np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0, 0))
     i1, i2 = np.zeros(0, np.int64), np.zeros((0, 0), np.int64)
     u1 = np.zeros(0, np.uint8)
-    return World(f2, i2, f2, f2, f2, i1, f1, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
+    return World(f2, i2, f2, f2, f2, np.zeros((0, 0), np.bool_), i1, i2, i2, i2, f3, f2, f2, f3, i1, i1, i1,
                  i2, f2, f1, i1, f1, u1, u1, f2, u1, f1, np.zeros(0, np.bool_), f2, f2, i2, i1, f2, *([i1, i2] * 6),
                  sample_channel())

@@ -11,8 +11,8 @@ by_x, sorted_x_m, force_reach_m, indexed: an index of the rows by x, in the rows
 plug-in's `obstacles` carries it): row k's by_x is the index of the k-th obstacle in x order and
 sorted_x_m its x; force_reach_m (every row) the largest distance beyond a centre at which eq. (12)
 can act past the detection distance q (a sphere's max(r, r^2), a shape's reach); indexed (every row)
-1 when the obstacles stand still (a moving obstacle's x changes: no index). See
-rvzcli.control.avoidance.virtual_force.
+1 when the obstacles stand still (a moving obstacle's x changes: no index). Searched by
+`first_at_or_after`: rvzcli.control.avoidance.virtual_force, rvzcli.engine.tick.check_any_clearance.
 Columns 0-3 are those a plug-in written before shapes existed reads (x, y, z, radius).
 """
 
@@ -31,7 +31,7 @@ ObstacleColumns = layout("ObstacleColumns", [
     "x_m", "y_m", "z_m", "radius_m", "reach_m", "shape", "half_height_m", "half_x_m", "half_y_m", "half_z_m",
     "cos_yaw", "sin_yaw", "vx_m_s", "vy_m_s", "vz_m_s", "x0_m", "y0_m", "z0_m",
     "cbf_ax", "cbf_ay", "cbf_az", "cbf_b",  # the safety filter's constraint A u >= b (its scratch)
-    "by_x", "sorted_x_m", "force_reach_m", "indexed",  # the rows sorted by x (virtual_force's window)
+    "by_x", "sorted_x_m", "force_reach_m", "indexed",  # the rows sorted by x (the near ones found by bisection)
 ])
 OBSTACLE_COLUMNS = end(ObstacleColumns)
 SPHERE, CYLINDER, BOX = 0, 1, 2
@@ -70,6 +70,19 @@ def index_by_x(rows: np.ndarray) -> None:
     radius = rows[:, c.radius_m]
     rows[:, c.force_reach_m] = np.max(np.where(spheres, np.maximum(radius, radius * radius), rows[:, c.reach_m]))
     rows[:, c.indexed] = 0.0 if moving(rows) else 1.0
+
+
+@njit(cache=True, _nrt=False)
+def first_at_or_after(obstacles: np.ndarray, x: float) -> int:
+    """The first position k of the index by x whose obstacle's x is >= x (bisection)."""
+    lo, hi = 0, obstacles.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if obstacles[mid, ObstacleColumns.sorted_x_m] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 def moving(rows: np.ndarray) -> bool:
