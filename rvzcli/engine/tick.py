@@ -287,7 +287,7 @@ def hold_parts(w, v: int, parts: np.ndarray) -> None:  # type: ignore[no-untyped
     """Vehicle v now holds the command whose parts (`Command`: own term, virtual force) are `parts`."""
     vf = w.vf[v]
     for i in range(3):
-        vf[FB + i], vf[OA + i] = parts[i], parts[3 + i]
+        vf[FB + i], vf[OA + i] = parts[Command.feedback_x + i], parts[Command.avoidance_x + i]
     w.vi[v, VehicleInts.commanded] = 1
 
 
@@ -335,15 +335,11 @@ def controller_send(w, c: int, t: float, beat: bool, stamp: int, count: int, ste
             a[Text.id] = a[Text.chunk_seq] = 0
             seq = next_seq(ci, ControllerInts.seq)
             send(w, w.st_h, w.st_t, sysid, comp, seq, stamp, stream, step)  # read by nobody
-    vfs, vis, active = w.vf, w.vi, w.ch.c[Counters.active] != 0
+    if w.ch.c[Counters.active] != 0:
+        return  # the parts reach the vehicle with its setpoint (channel.travel_with, deliver_due)
+    vis = w.vi
     for j in range(count):
-        if active:
-            continue  # the parts reach the vehicle with its setpoint (channel.travel_with, deliver_due)
-        vf = vfs[targets[j]]
-        for i in range(3):
-            vf[FB + i] = outs[j, Command.feedback_x + i]
-            vf[OA + i] = outs[j, Command.avoidance_x + i]
-        vis[targets[j], VehicleInts.commanded] = 1
+        hold_parts(w, targets[j], outs[j])
         did = outs[j, Command.filter]
         if did != 0.0:
             vis[targets[j], VehicleInts.filtered if did == 1.0 else VehicleInts.filter_infeasible] += 1
