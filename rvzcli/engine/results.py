@@ -27,7 +27,7 @@ from rvzcli.engine.layout import (
     PairInts,
 )
 from rvzcli.engine.metrics import RunMetrics, Separation, Termination, UgvMetrics
-from rvzcli.onboard.state import KIND_UAV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
+from rvzcli.onboard.state import KIND_UAV, KIND_UGV, REFUSAL_REASONS, REFUSED_FIRST, VehicleFloats, VehicleInts
 
 if TYPE_CHECKING:
     from rvzcli.engine.loop import EngineRun
@@ -261,15 +261,13 @@ def lone_ugvs(run: EngineRun, termination: Termination) -> tuple[UgvMetrics, ...
             continue
         ug, vi = w.vf[v.index], w.vi[v.index]
         place = specs[v.system_id].slot_m
-        texts = [text for _, text in UGV_LIMIT_METRICS]
         out.append(UgvMetrics(
             v.system_id, float(ug[VehicleFloats.effort_controller]), float(ug[VehicleFloats.effort_total]),
             float(ug[VehicleFloats.distance_m]),
             math.hypot(float(ug[0]) - place[0], float(ug[1]) - place[1]) if finite else math.nan,
             float(np.min(w.minc[v.index])), float(w.sep[v.index, 0]),
-            tuple(zip(LIMIT_METRIC_NAMES[3:], (float(ug[VehicleFloats.limited_0_s + i]) for i in range(3)), texts,
-                      strict=True)) if limits else (),
-            (int(vi[VehicleInts.filtered]), int(vi[VehicleInts.filter_infeasible])) if cbf else None))
+            _vehicle_limit_times(ug, KIND_UGV) if limits else (),
+            _vehicle_filter_counts(vi) if cbf else None))
     return tuple(out)
 
 
@@ -293,10 +291,14 @@ def separations(run: EngineRun) -> tuple[Separation, ...]:
 
 def _limit_times(ua: np.ndarray, ug: np.ndarray) -> tuple[tuple[str, float, str], ...]:
     """(metric, seconds, what) of the time each limit of the pair's UAV and UGV was active."""
-    values = [float(ua[VehicleFloats.limited_0_s + i]) for i in range(3)]
-    values += [float(ug[VehicleFloats.limited_0_s + i]) for i in range(3)]
-    texts = [text for _, text in (*UAV_LIMIT_METRICS, *UGV_LIMIT_METRICS)]
-    return tuple(zip(LIMIT_METRIC_NAMES, values, texts, strict=True))
+    return _vehicle_limit_times(ua, KIND_UAV) + _vehicle_limit_times(ug, KIND_UGV)
+
+
+def _vehicle_limit_times(vf: np.ndarray, kind: int) -> tuple[tuple[str, float, str], ...]:
+    """(metric, seconds, what) of the time each limit of one vehicle (its w.vf row) was active."""
+    first, table = (0, UAV_LIMIT_METRICS) if kind == KIND_UAV else (len(UAV_LIMIT_METRICS), UGV_LIMIT_METRICS)
+    return tuple((LIMIT_METRIC_NAMES[first + i], float(vf[VehicleFloats.limited_0_s + i]), text)
+                 for i, (_, text) in enumerate(table))
 
 
 def _descent_starts(w: World) -> dict[int, float | None]:
@@ -332,9 +334,12 @@ def _filter_counts(run: EngineRun, a: int, g: int) -> tuple[int, int, int, int] 
     """The safety filter's counts of a pair's UGV and UAV (None when the filter is off)."""
     if run.exp.avoidance.method is AvoidanceMethod.VIRTUAL_FORCE:
         return None
-    vi = run.world.vi
-    return (int(vi[g, VehicleInts.filtered]), int(vi[g, VehicleInts.filter_infeasible]),
-            int(vi[a, VehicleInts.filtered]), int(vi[a, VehicleInts.filter_infeasible]))
+    return _vehicle_filter_counts(run.world.vi[g]) + _vehicle_filter_counts(run.world.vi[a])
+
+
+def _vehicle_filter_counts(vi: np.ndarray) -> tuple[int, int]:
+    """The link ticks in which the safety filter changed one vehicle's command, and had no solution."""
+    return int(vi[VehicleInts.filtered]), int(vi[VehicleInts.filter_infeasible])
 
 
 def _detail(run: EngineRun, termination: Termination, end_s: float, controller: str) -> str | None:
